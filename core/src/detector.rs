@@ -1,0 +1,422 @@
+//! The `Detector`: owns the plan and calls the stages in data-flow order (DESIGN.md).
+
+use core::cell::Cell;
+use core::marker::PhantomData;
+
+use half::f16;
+
+pub use crate::arena::Capacities;
+use crate::arena::{align_offset, carve_cnn, carve_persistent, carve_points, Carver, Sizes};
+use crate::error::{Capacity, Error, InputFault, ModelFault};
+use crate::frame::aggregate::aggregate;
+use crate::frame::pose::Pose;
+pub use crate::frame::sweeps::RadarPoint;
+use crate::frame::sweeps::SweepStore;
+use crate::grid::anchors::{build_anchors, Anchors};
+use crate::grid::hash::CellTable;
+use crate::grid::neighbors::{IndexBuffers, RadiusIndex};
+use crate::model::config::{Config, Renderer, FORMAT_VERSION};
+use crate::model::json::JsonDoc;
+use crate::model::safetensors::SafeTensors;
+use crate::model::weights::{check, pack, WeightCursor, WeightDtype};
+use crate::nn::backbone::backbone;
+use crate::nn::fpn::fpn;
+use crate::nn::head::heads;
+use crate::num::Elem;
+use crate::point::kpconv::Rows;
+use crate::point::preprocess::{preprocess, PreBuffers};
+use crate::post::decode::decode;
+pub use crate::post::decode::Detection;
+use crate::render::kpbev::{render_kpbev, KpbevBuffers, KpbevLayers};
+use crate::render::pillars::render_pillars;
+use crate::render::scatter;
+use crate::stats::{FrameStats, StageTimes};
+
+/// A monotonic clock the integrator hands in for per-stage timing (no std needed).
+pub trait Clock: Sync {
+    /// Nanoseconds since any fixed origin.
+    fn now_ns(&self) -> u64;
+}
+
+/// Storage precision of a detector, from the model file's weight dtype.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Precision {
+    F32,
+    F16,
+}
+
+/// A model parsed and validated, before any arena exists.
+struct Parsed<'m> {
+    st: SafeTensors<'m>,
+    cfg: Config,
+    dtype: WeightDtype,
+}
+
+fn parse(model: &[u8]) -> Result<Parsed<'_>, Error> {
+    let st = SafeTensors::parse(model)?;
+    let version =
+        st.metadata("kpbev.format_version").ok_or(Error::model(ModelFault::BadConfig, "kpbev.format_version"))?;
+    let v = version
+        .root()
+        .and_then(|_| parse_version(&version))
+        .ok_or(Error::model(ModelFault::BadConfig, "kpbev.format_version"))?;
+    if v != FORMAT_VERSION {
+        return Err(Error::unsupported("kpbev.format_version"));
+    }
+    let doc = st.metadata("kpbev.config").ok_or(Error::model(ModelFault::BadConfig, "kpbev.config"))?;
+    let root = doc.root().ok_or(Error::model(ModelFault::BadConfig, "kpbev.config"))?;
+    let cfg = Config::from_json(&root)?;
+    cfg.validate()?;
+    let dtype = check(&cfg, &st)?;
+    Ok(Parsed { st, cfg, dtype })
+}
+
+/// The metadata value is a string like `"1"`: its escaped doc holds the digits themselves.
+fn parse_version(doc: &JsonDoc<'_>) -> Option<u32> {
+    doc.root()?.as_u64().and_then(|v| u32::try_from(v).ok())
+}
+
+/// Exactly the bytes [`Detector::new`] needs for `model` and `caps`, at any alignment.
+/// Validates the whole model file (same errors as `new`); checked arithmetic throughout, so an
+/// oversized request on a 32-bit target is `CapacityExceeded { capacity: ArenaSize, .. }`.
+pub fn arena_bytes(model: &[u8], caps: &Capacities) -> Result<usize, Error> {
+    let p = parse(model)?;
+    Sizes::new(&p.cfg, caps, p.dtype)?.arena_bytes()
+}
+
+/// The detector. Lives in the caller's arena; see the crate docs for the contract.
+/// `Send` (it can move to another thread), not `Sync` (one thread uses it at a time).
+pub struct Detector<'a> {
+    cfg: Config,
+    caps: Capacities,
+    sizes: Sizes,
+    precision: Precision,
+    arena: &'a mut [u8],
+    stats: FrameStats,
+    times: StageTimes,
+    clock: Option<&'a dyn Clock>,
+    _not_sync: PhantomData<Cell<()>>,
+}
+
+impl<'a> Detector<'a> {
+    /// Validates `model`, plans the arena, folds BatchNorm and packs the weights into `arena`.
+    /// `arena` must hold at least `arena_bytes(model, caps)` bytes; any alignment works.
+    /// On error nothing is kept (the arena's contents are unspecified).
+    pub fn new(model: &[u8], caps: &Capacities, arena: &'a mut [u8]) -> Result<Detector<'a>, Error> {
+        let p = parse(model)?;
+        let sizes = Sizes::new(&p.cfg, caps, p.dtype)?;
+        let needed = sizes.arena_bytes()?;
+        if arena.len() < needed {
+            return Err(Error::ArenaTooSmall { needed, given: arena.len() });
+        }
+        let off = align_offset(arena);
+        let arena = arena.get_mut(off..off + sizes.total).ok_or(Error::ArenaTooSmall { needed, given: 0 })?;
+        let precision = if p.dtype == WeightDtype::F16 { Precision::F16 } else { Precision::F32 };
+        let mut det = Detector {
+            cfg: p.cfg,
+            caps: *caps,
+            sizes,
+            precision,
+            arena,
+            stats: FrameStats::default(),
+            times: StageTimes::default(),
+            clock: None,
+            _not_sync: PhantomData,
+        };
+        match precision {
+            Precision::F32 => det.init::<f32>(&p.st)?,
+            Precision::F16 => det.init::<f16>(&p.st)?,
+        }
+        Ok(det)
+    }
+
+    fn init<T: Elem>(&mut self, st: &SafeTensors<'_>) -> Result<(), Error> {
+        let mut c = Carver::new(&mut *self.arena);
+        let per = carve_persistent::<T>(&mut c, &self.sizes)?;
+        pack(&self.cfg, st, per.weights, per.biases)?;
+        per.sensors.fill(0);
+        Ok(())
+    }
+
+    /// The validated config of the model.
+    pub fn config(&self) -> &Config {
+        &self.cfg
+    }
+
+    /// The capacities fixed at init.
+    pub fn capacities(&self) -> &Capacities {
+        &self.caps
+    }
+
+    /// f32 or f16 storage.
+    pub fn precision(&self) -> Precision {
+        self.precision
+    }
+
+    /// The name of class `class_id`, if the model has it.
+    pub fn class_name(&self, class_id: u32) -> Option<&str> {
+        self.cfg.class_name(class_id)
+    }
+
+    /// Counts of the last `detect`.
+    pub fn stats(&self) -> &FrameStats {
+        &self.stats
+    }
+
+    /// Per-stage times of the last `detect` (all 0 without a clock).
+    pub fn stage_times(&self) -> &StageTimes {
+        &self.times
+    }
+
+    /// Sets the clock used for [`Detector::stage_times`].
+    pub fn set_clock(&mut self, clock: &'a dyn Clock) {
+        self.clock = Some(clock);
+    }
+
+    /// Forgets every stored sweep; the weights stay. The next `detect` sees an empty frame.
+    pub fn reset(&mut self) {
+        let mut c = Carver::new(&mut *self.arena);
+        if let Ok(per) = carve_persistent::<u8>(&mut c, &self.sizes) {
+            per.sensors.fill(0);
+        }
+        self.stats = FrameStats::default();
+        self.times = StageTimes::default();
+    }
+
+    fn store(&mut self) -> Result<SweepStore<'_>, Error> {
+        let mut c = Carver::new(&mut *self.arena);
+        let per = carve_persistent::<u8>(&mut c, &self.sizes)?;
+        Ok(SweepStore {
+            meta: per.meta,
+            sensors: per.sensors,
+            points: per.points,
+            rings: self.sizes.rings,
+            per_sweep: self.sizes.per_sweep,
+        })
+    }
+
+    /// Stores one sweep of `sensor_id` (points in the sensor frame). Rejected, changing nothing:
+    /// `UnknownSensor` (id ≥ max_sensors), `CapacityExceeded` (more than
+    /// `max_points_per_sweep` points), `InvalidInput` (a NaN/∞ or non-unit pose), `OutOfOrder`
+    /// (older than this sensor's newest sweep; an equal timestamp is accepted). Non-finite
+    /// points are accepted here and dropped (and counted) by `detect`.
+    pub fn push_sweep(
+        &mut self,
+        sensor_id: u32,
+        timestamp_us: u64,
+        sensor_to_ego: &Pose,
+        ego_to_world: &Pose,
+        points: &[RadarPoint],
+    ) -> Result<(), Error> {
+        if sensor_id >= self.caps.max_sensors {
+            return Err(Error::UnknownSensor { sensor_id, max_sensors: self.caps.max_sensors });
+        }
+        if points.len() > self.sizes.per_sweep {
+            return Err(Error::CapacityExceeded {
+                capacity: Capacity::PointsPerSweep,
+                limit: self.sizes.per_sweep as u64,
+                requested: points.len() as u64,
+            });
+        }
+        if !sensor_to_ego.is_valid() {
+            return Err(Error::InvalidInput { fault: InputFault::SensorPose });
+        }
+        if !ego_to_world.is_valid() {
+            return Err(Error::InvalidInput { fault: InputFault::EgoPose });
+        }
+        let mut store = self.store()?;
+        let sensor = sensor_id as usize;
+        if let Some(newest) = store.newest(sensor) {
+            if timestamp_us < newest {
+                return Err(Error::OutOfOrder { sensor_id, timestamp_us, newest_us: newest });
+            }
+        }
+        store.push(sensor, timestamp_us, sensor_to_ego, ego_to_world, points);
+        Ok(())
+    }
+
+    /// Runs the network on the frame at `timestamp_us` seen from `ego_to_world` (the
+    /// reference pose) and writes the boxes, best first, to `out`; returns how many. `out`
+    /// must hold `max_detections` boxes (else `OutputTooSmall`, nothing done). A pose that is
+    /// NaN/∞ or non-unit is `InvalidInput`. A frame without points gives 0 boxes. The sweeps
+    /// stay stored (call `reset` to forget them).
+    pub fn detect(&mut self, timestamp_us: u64, ego_to_world: &Pose, out: &mut [Detection]) -> Result<usize, Error> {
+        if out.len() < self.sizes.max_detections {
+            return Err(Error::OutputTooSmall { needed: self.sizes.max_detections, given: out.len() });
+        }
+        if !ego_to_world.is_valid() {
+            return Err(Error::InvalidInput { fault: InputFault::EgoPose });
+        }
+        match self.precision {
+            Precision::F32 => self.run::<f32>(timestamp_us, ego_to_world, out),
+            Precision::F16 => self.run::<f16>(timestamp_us, ego_to_world, out),
+        }
+    }
+
+    fn run<T: Elem>(&mut self, t_ref: u64, pose: &Pose, out: &mut [Detection]) -> Result<usize, Error> {
+        let cfg = self.cfg;
+        let sizes = self.sizes;
+        let clock = self.clock;
+        let now = || clock.map_or(0, |c| c.now_ns());
+        let mut stats = FrameStats::default();
+        let mut times = StageTimes::default();
+        let t0 = now();
+        let mut c = Carver::new(&mut *self.arena);
+        let per = carve_persistent::<T>(&mut c, &sizes)?;
+        let store = SweepStore {
+            meta: per.meta,
+            sensors: per.sensors,
+            points: per.points,
+            rings: sizes.rings,
+            per_sweep: sizes.per_sweep,
+        };
+        let mut wc = WeightCursor::new(&*per.weights, &*per.biases);
+        let mut grids = per.grids;
+        let phase = per.phase;
+
+        // Point stages.
+        let n;
+        {
+            let mut pc = Carver::new(&mut *phase);
+            let pp = carve_points::<T>(&mut pc, &sizes)?;
+            let cp = sizes.point_channels;
+            n = aggregate(&store, sizes.sensors, &cfg, t_ref, pose, pp.pos, pp.feat, cp, &mut stats);
+            let t1 = now();
+            times.aggregation_ns = t1.saturating_sub(t0);
+            if n == 0 {
+                self.stats = stats;
+                times.total_ns = now().saturating_sub(t0);
+                self.times = times;
+                return Ok(0);
+            }
+            let pos = &*pp.pos;
+            let idx_keys = pp.idx_keys;
+            let idx_vals = pp.idx_vals;
+            let (start, fill, bucket, order) = (pp.idx_start, pp.idx_fill, pp.idx_bucket, pp.idx_order);
+            if let Some(pre) = cfg.preprocess {
+                let index = RadiusIndex::build(
+                    IndexBuffers {
+                        keys: &mut *idx_keys,
+                        vals: &mut *idx_vals,
+                        start: &mut *start,
+                        fill: &mut *fill,
+                        bucket: &mut *bucket,
+                        order: &mut *order,
+                    },
+                    pos,
+                    n,
+                    [cfg.grid.x_min, cfg.grid.y_min],
+                    pre.rho,
+                );
+                let buf = PreBuffers {
+                    ping: &mut *pp.ping,
+                    pong: &mut *pp.pong,
+                    cand: &mut *pp.cand,
+                    nb: &mut *pp.nb,
+                    acc: &mut *pp.acc,
+                };
+                stats.neighbor_lists_truncated +=
+                    preprocess(&pre, cfg.kernel_points as usize, &index, pos, n, pp.feat, cp, &mut wc, buf)?;
+            }
+            let t2 = now();
+            times.preprocessing_ns = t2.saturating_sub(t1);
+            let feat = Rows { data: &*pp.feat, stride: cp, offset: 0, channels: cp };
+            let rc = cfg.render_channels as usize;
+            let k = cfg.kernel_points as usize;
+            for (i, grid) in grids.iter_mut().enumerate().take(cfg.num_scales()) {
+                let ts = now();
+                grid.fill(T::default());
+                let mut table = CellTable::new(&mut *pp.tab_keys, &mut *pp.tab_vals);
+                let mut anchors = Anchors {
+                    cell: &mut *pp.anchor_cell,
+                    count: &mut *pp.anchor_count,
+                    centroid: &mut *pp.anchor_centroid,
+                    len: 0,
+                };
+                let pa = pp.point_anchor.get_mut(..n).unwrap_or(&mut []);
+                build_anchors(&cfg.grid, i, pos, n, &mut table, &mut anchors, pa);
+                if let Some(s) = stats.anchors.get_mut(i) {
+                    *s = anchors.len as u32;
+                }
+                let pa = &*pa;
+                match cfg.renderer {
+                    Renderer::PointPillars => {
+                        let layer = wc.linear(cp + 4, rc)?;
+                        render_pillars(&cfg.grid, i, pos, feat, &anchors, pa, &layer, pp.input, pp.out, pp.anchor_feat);
+                    }
+                    Renderer::Kpbev => {
+                        let layers = KpbevLayers {
+                            linear1: wc.linear(cp + 7, rc)?,
+                            kpconv: wc.kpconv(rc, rc, k)?,
+                            linear2: wc.linear(rc, rc)?,
+                        };
+                        let (rho, rho_k) = cfg.kpbev_radius(i);
+                        let index = RadiusIndex::build(
+                            IndexBuffers {
+                                keys: &mut *idx_keys,
+                                vals: &mut *idx_vals,
+                                start: &mut *start,
+                                fill: &mut *fill,
+                                bucket: &mut *bucket,
+                                order: &mut *order,
+                            },
+                            pos,
+                            n,
+                            [cfg.grid.x_min, cfg.grid.y_min],
+                            rho,
+                        );
+                        let buf = KpbevBuffers {
+                            point_feat: &mut *pp.point_feat,
+                            anchor_feat: &mut *pp.anchor_feat,
+                            input: &mut *pp.input,
+                            out: &mut *pp.out,
+                            cand: &mut *pp.cand,
+                            nb: &mut *pp.nb,
+                            acc: &mut *pp.acc,
+                            kp_out: &mut *pp.kp_out,
+                        };
+                        stats.neighbor_lists_truncated +=
+                            render_kpbev(&cfg.grid, i, rho_k, pos, feat, &anchors, pa, &index, &layers, buf);
+                    }
+                }
+                scatter(&anchors, pp.anchor_feat, rc, grid);
+                if let Some(t) = times.rendering_ns.get_mut(i) {
+                    *t = now().saturating_sub(ts);
+                }
+            }
+        }
+
+        // CNN stages.
+        let tb = now();
+        let mut cc = Carver::new(&mut *phase);
+        let mut cnn = carve_cnn(&mut cc, &sizes)?;
+        let g: [&[T]; 4] = [&*grids[0], &*grids[1], &*grids[2], &*grids[3]];
+        backbone(&cfg, &g, &mut wc, &mut cnn.backbone)?;
+        fpn(&cfg, &cnn.backbone.stage_out, &mut wc, &mut cnn.fpn)?;
+        let th = now();
+        times.backbone_ns = th.saturating_sub(tb);
+        let x = cnn.fpn.level.get(cfg.head_stage()).map(|l| &**l).unwrap_or(&[]);
+        heads(&cfg, x, &mut wc, &mut cnn.head)?;
+        let tn = now();
+        times.heads_ns = tn.saturating_sub(th);
+        let kept = decode(&cfg, &*cnn.head.cls, &*cnn.head.reg, cnn.decode, out, &mut stats);
+        let te = now();
+        times.nms_ns = te.saturating_sub(tn);
+        times.total_ns = te.saturating_sub(t0);
+        let _ = n;
+        self.stats = stats;
+        self.times = times;
+        Ok(kept)
+    }
+
+    /// The head maps of the last `detect` that reached the heads: classification logits
+    /// `[num_classes, Hh, Wh]` and standardised regression `[groups · 6, Hh, Wh]`.
+    pub fn head_maps(&mut self) -> Option<(&[f32], &[f32])> {
+        let sizes = self.sizes;
+        let mut c = Carver::new(&mut *self.arena);
+        let per = carve_persistent::<u8>(&mut c, &sizes).ok()?;
+        let mut cc = Carver::new(per.phase);
+        let cnn = carve_cnn(&mut cc, &sizes).ok()?;
+        Some((&*cnn.head.cls, &*cnn.head.reg))
+    }
+}

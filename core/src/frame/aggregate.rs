@@ -1,0 +1,77 @@
+//! Frame aggregation (SPEC 1): every sensor's sweeps inside the time window, moved into the
+//! reference ego frame with full 3D transforms, cropped to the grid, with `dt` and normalised
+//! features `[x, y, v_r, rcs, dt]`.
+
+use crate::frame::pose::Pose;
+use crate::frame::sweeps::{SweepStore, POINT_FLOATS};
+use crate::model::config::{Config, RAW_FEATURES};
+use crate::num::Elem;
+use crate::stats::FrameStats;
+
+/// Order of the frame's points: sensors by id, each sensor's sweeps newest first, each sweep's
+/// points as pushed. Writes positions (`2 × n`, metres, reference ego frame) and features
+/// (`n × stride`, the first 5 columns) and returns `n`.
+#[allow(clippy::too_many_arguments)]
+pub fn aggregate<T: Elem>(
+    store: &SweepStore<'_>,
+    sensors: usize,
+    cfg: &Config,
+    t_ref_us: u64,
+    ego_to_world_ref: &Pose,
+    pos: &mut [f32],
+    feat: &mut [T],
+    stride: usize,
+    stats: &mut FrameStats,
+) -> usize {
+    let g = &cfg.grid;
+    let world_to_ref = ego_to_world_ref.matrix().inverse();
+    let oldest = t_ref_us.saturating_sub(cfg.max_age_us);
+    let newest = t_ref_us.saturating_add(cfg.max_lead_us);
+    let mut n = 0usize;
+    let capacity = pos.len() / 2;
+    for sensor in 0..sensors {
+        for age in 0..store.count(sensor) {
+            let Some(sw) = store.sweep(sensor, age) else { break };
+            if sw.timestamp_us < oldest || sw.timestamp_us > newest {
+                stats.sweeps_outside_window += 1;
+                continue;
+            }
+            stats.sweeps_used += 1;
+            let m = world_to_ref.compose(&sw.ego_to_world.matrix()).compose(&sw.sensor_to_ego.matrix());
+            let dt = ((t_ref_us as i128 - sw.timestamp_us as i128) as f64 * 1e-6) as f32;
+            for p in sw.points.chunks_exact(POINT_FLOATS) {
+                stats.points_in += 1;
+                let (x, y, v_r, rcs) = (p[0], p[1], p[2], p[3]);
+                if !(x.is_finite() && y.is_finite() && v_r.is_finite() && rcs.is_finite()) {
+                    stats.points_dropped_nonfinite += 1;
+                    continue;
+                }
+                let q = m.apply([x as f64, y as f64, 0.0]);
+                let (qx, qy) = (q[0] as f32, q[1] as f32);
+                let inside = qx >= g.x_min && qx < g.x_max && qy >= g.y_min && qy < g.y_max;
+                if !inside {
+                    stats.points_dropped_outside_grid += 1;
+                    continue;
+                }
+                if n >= capacity {
+                    break;
+                }
+                let raw = [qx, qy, v_r, rcs, dt];
+                if let (Some(pd), Some(fd)) =
+                    (pos.get_mut(2 * n..2 * n + 2), feat.get_mut(n * stride..n * stride + RAW_FEATURES))
+                {
+                    pd[0] = qx;
+                    pd[1] = qy;
+                    for (c, d) in fd.iter_mut().enumerate() {
+                        let mean = cfg.feature_mean.get(c).copied().unwrap_or(0.0);
+                        let std = cfg.feature_std.get(c).copied().unwrap_or(1.0);
+                        *d = T::from_f32((raw.get(c).copied().unwrap_or(0.0) - mean) / std);
+                    }
+                }
+                n += 1;
+            }
+        }
+    }
+    stats.points_used = n as u32;
+    n
+}

@@ -1,0 +1,92 @@
+//! Anchors of one scale (SPEC 2, 5): the non-empty cells, in order of their first point, with
+//! each cell's point count and centroid, and each point's anchor.
+
+use crate::grid::hash::CellTable;
+use crate::model::config::Grid;
+
+/// The cell `(ix, iy)` of a position at a scale, clamped into the grid (a point that rounds onto
+/// the far edge belongs to the last cell).
+#[inline]
+pub fn cell_of(grid: &Grid, scale: usize, x: f32, y: f32) -> (usize, usize) {
+    let s = grid.cell_at(scale);
+    let w = grid.width(scale);
+    let h = grid.height(scale);
+    let ix = libm::floorf((x - grid.x_min) / s);
+    let iy = libm::floorf((y - grid.y_min) / s);
+    let clamp = |v: f32, n: usize| if v <= 0.0 { 0 } else { (v as usize).min(n.saturating_sub(1)) };
+    (clamp(ix, w), clamp(iy, h))
+}
+
+/// The anchor position (cell centre) of cell `(ix, iy)`.
+#[inline]
+pub fn anchor_of(grid: &Grid, scale: usize, ix: usize, iy: usize) -> [f32; 2] {
+    let s = grid.cell_at(scale);
+    [grid.x_min + (ix as f32 + 0.5) * s, grid.y_min + (iy as f32 + 0.5) * s]
+}
+
+/// The anchors of one scale, in arena slices sized for the most anchors possible.
+pub struct Anchors<'b> {
+    /// Linear cell index `iy · W + ix` of each anchor.
+    pub cell: &'b mut [u32],
+    /// Points in each anchor's cell.
+    pub count: &'b mut [u32],
+    /// Centroid `[x, y]` of each anchor's points.
+    pub centroid: &'b mut [f32],
+    /// Number of anchors.
+    pub len: usize,
+}
+
+/// Finds the anchors of `n` points at `scale`: fills `anchors` and `point_anchor` (the anchor
+/// index of every point). Bounded by `n` and the table size; a point whose cell does not fit
+/// (impossible with the planned capacities) is given anchor `u32::MAX` and skipped downstream.
+pub fn build_anchors(
+    grid: &Grid,
+    scale: usize,
+    pos: &[f32],
+    n: usize,
+    table: &mut CellTable<'_>,
+    anchors: &mut Anchors<'_>,
+    point_anchor: &mut [u32],
+) {
+    let w = grid.width(scale);
+    let cap = anchors.cell.len().min(anchors.count.len()).min(anchors.centroid.len() / 2);
+    let mut len = 0usize;
+    for (i, p) in pos.chunks_exact(2).take(n).enumerate() {
+        let (ix, iy) = cell_of(grid, scale, p[0], p[1]);
+        let key = (iy * w + ix) as u64;
+        let slot = match table.insert(key) {
+            Some((id, true)) if (id as usize) < cap => {
+                let a = id as usize;
+                if let (Some(c), Some(k), Some(m)) =
+                    (anchors.cell.get_mut(a), anchors.count.get_mut(a), anchors.centroid.get_mut(2 * a..2 * a + 2))
+                {
+                    *c = key as u32;
+                    *k = 0;
+                    m[0] = 0.0;
+                    m[1] = 0.0;
+                }
+                len = a + 1;
+                id
+            }
+            Some((id, false)) => id,
+            _ => u32::MAX,
+        };
+        if let Some(pa) = point_anchor.get_mut(i) {
+            *pa = slot;
+        }
+        let a = slot as usize;
+        if let (Some(k), Some(m)) = (anchors.count.get_mut(a), anchors.centroid.get_mut(2 * a..2 * a + 2)) {
+            *k += 1;
+            m[0] += p[0];
+            m[1] += p[1];
+        }
+    }
+    for a in 0..len {
+        let k = anchors.count.get(a).copied().unwrap_or(1).max(1) as f32;
+        if let Some(m) = anchors.centroid.get_mut(2 * a..2 * a + 2) {
+            m[0] /= k;
+            m[1] /= k;
+        }
+    }
+    anchors.len = len;
+}

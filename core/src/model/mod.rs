@@ -1,0 +1,10 @@
+//! The model file: safetensors reader, config, weight checks and packing.
+
+pub mod config;
+pub(crate) mod config_json;
+pub mod json;
+pub mod safetensors;
+pub mod weights;
+
+pub use config_json::write_json;
+pub use weights::{for_each_layer, for_each_tensor, Layer, LayerKind};

@@ -1,0 +1,172 @@
+//! 2D convolution over `[C, H, W]` maps with folded BatchNorm (bias), optional accumulation
+//! into the output (residual add) and ReLU. This is the reference kernel: a direct conv
+//! written as row-wise multiply-adds so that the compiler vectorises the inner loop.
+
+use crate::model::weights::Packed;
+use crate::num::Elem;
+
+/// Output size of a `k`×`k` conv with padding `k/2` and `stride` over `n` inputs.
+#[inline]
+pub fn out_size(n: usize, k: usize, stride: usize) -> usize {
+    let p = k / 2;
+    (n + 2 * p).saturating_sub(k) / stride.max(1) + 1
+}
+
+/// Shape of one conv call.
+#[derive(Clone, Copy, Debug)]
+pub struct ConvShape {
+    pub h: usize,
+    pub w: usize,
+    pub k: usize,
+    pub stride: usize,
+}
+
+/// `out (+)= conv(x)` then optional ReLU. `x` is `[c_in, h, w]`, `out` `[c_out, oh, ow]`.
+/// With `accumulate`, the old contents of `out` are added (the residual); otherwise overwritten.
+pub fn conv2d<I: Elem, T: Elem>(
+    x: &[I],
+    s: ConvShape,
+    layer: &Packed<'_, T>,
+    out: &mut [f32],
+    accumulate: bool,
+    relu: bool,
+) {
+    let ConvShape { h, w, k, stride } = s;
+    let (c_in, c_out) = (layer.c_in, layer.c_out);
+    let p = k / 2;
+    let oh = out_size(h, k, stride);
+    let ow = out_size(w, k, stride);
+    let plane = oh * ow;
+    for co in 0..c_out {
+        let Some(o) = out.get_mut(co * plane..co * plane + plane) else { return };
+        let b = layer.bias.get(co).copied().unwrap_or(0.0);
+        if accumulate {
+            o.iter_mut().for_each(|v| *v += b);
+        } else {
+            o.fill(b);
+        }
+        for ci in 0..c_in {
+            let Some(xin) = x.get(ci * h * w..(ci + 1) * h * w) else { break };
+            let wbase = (co * c_in + ci) * k * k;
+            for ky in 0..k {
+                for kx in 0..k {
+                    let wv = layer.w.get(wbase + ky * k + kx).copied().unwrap_or_default().to_f32();
+                    if wv == 0.0 {
+                        continue;
+                    }
+                    // Output columns whose input column ox·stride + kx − p lies in 0..w.
+                    let lo = if kx >= p { 0 } else { (p - kx).div_ceil(stride) };
+                    let hi = if w + p > kx { ((w + p - kx - 1) / stride + 1).min(ow) } else { 0 };
+                    if lo >= hi {
+                        continue;
+                    }
+                    for oy in 0..oh {
+                        let iy = oy * stride + ky;
+                        if iy < p || iy - p >= h {
+                            continue;
+                        }
+                        let row = (iy - p) * w;
+                        let x0 = row + lo * stride + kx - p;
+                        let (Some(orow), Some(xrow)) = (o.get_mut(oy * ow + lo..oy * ow + hi), xin.get(x0..)) else {
+                            continue;
+                        };
+                        if stride == 1 {
+                            for (ov, xv) in orow.iter_mut().zip(xrow.iter()) {
+                                *ov += wv * xv.to_f32();
+                            }
+                        } else {
+                            for (ov, xv) in orow.iter_mut().zip(xrow.iter().step_by(stride)) {
+                                *ov += wv * xv.to_f32();
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        if relu {
+            o.iter_mut().for_each(|v| *v = v.max(0.0));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use super::*;
+    use std::vec;
+    use std::vec::Vec;
+
+    /// The literal 7-loop convolution.
+    #[allow(clippy::too_many_arguments)]
+    fn naive(
+        x: &[f32],
+        c_in: usize,
+        h: usize,
+        w: usize,
+        wt: &[f32],
+        b: &[f32],
+        c_out: usize,
+        k: usize,
+        s: usize,
+    ) -> Vec<f32> {
+        let p = k as isize / 2;
+        let (oh, ow) = (out_size(h, k, s), out_size(w, k, s));
+        let mut out = vec![0.0; c_out * oh * ow];
+        for co in 0..c_out {
+            for oy in 0..oh {
+                for ox in 0..ow {
+                    let mut acc = b[co];
+                    for ci in 0..c_in {
+                        for ky in 0..k {
+                            for kx in 0..k {
+                                let iy = (oy * s + ky) as isize - p;
+                                let ix = (ox * s + kx) as isize - p;
+                                if iy >= 0 && ix >= 0 && (iy as usize) < h && (ix as usize) < w {
+                                    acc += wt[((co * c_in + ci) * k + ky) * k + kx]
+                                        * x[(ci * h + iy as usize) * w + ix as usize];
+                                }
+                            }
+                        }
+                    }
+                    out[(co * oh + oy) * ow + ox] = acc;
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn matches_the_seven_loop_conv() {
+        let mut seed = 7u32;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(1664525).wrapping_add(1013904223);
+            (seed >> 8) as f32 / (1u32 << 24) as f32 - 0.5
+        };
+        for &(c_in, c_out, h, w, k, s) in &[
+            (3, 4, 8, 8, 3, 1),
+            (2, 5, 9, 7, 3, 2),
+            (4, 3, 6, 10, 1, 1),
+            (5, 2, 8, 6, 1, 2),
+            (1, 1, 1, 1, 3, 1),
+            (2, 3, 2, 3, 3, 2),
+        ] {
+            let x: Vec<f32> = (0..c_in * h * w).map(|_| rnd()).collect();
+            let wt: Vec<f32> = (0..c_out * c_in * k * k).map(|_| rnd()).collect();
+            let b: Vec<f32> = (0..c_out).map(|_| rnd()).collect();
+            let layer = Packed { w: &wt, bias: &b, kernel_points: &[], c_in, c_out };
+            let want = naive(&x, c_in, h, w, &wt, &b, c_out, k, s);
+            let mut got = vec![0.0; want.len()];
+            conv2d(&x, ConvShape { h, w, k, stride: s }, &layer, &mut got, false, false);
+            for (a, b) in got.iter().zip(want.iter()) {
+                assert!((a - b).abs() < 1e-5, "{a} vs {b} for {c_in} {c_out} {h} {w} {k} {s}");
+            }
+            // Accumulate + ReLU: out = relu(old + conv).
+            let old: Vec<f32> = (0..want.len()).map(|_| rnd()).collect();
+            let mut acc = old.clone();
+            conv2d(&x, ConvShape { h, w, k, stride: s }, &layer, &mut acc, true, true);
+            for i in 0..want.len() {
+                assert!((acc[i] - (old[i] + want[i]).max(0.0)).abs() < 1e-5);
+            }
+        }
+    }
+}

@@ -1,0 +1,7 @@
+//! The CNN after rendering (SPEC 6): conv kernels, backbone, FPN, heads. Knows nothing of points.
+
+pub mod backbone;
+pub mod conv;
+pub mod fpn;
+pub mod head;
+pub mod linear;

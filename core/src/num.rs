@@ -1,0 +1,34 @@
+//! Storage element types: `f32`, or `half::f16` for the f16 path (f32 accumulation always).
+
+use bytemuck::Pod;
+use half::f16;
+
+/// A number as stored in the arena (weights, point, anchor and grid features).
+pub trait Elem: Pod + Default + Send + Sync + 'static {
+    /// Widens to f32 for arithmetic.
+    fn to_f32(self) -> f32;
+    /// Rounds an f32 result for storage (round to nearest even for f16).
+    fn from_f32(v: f32) -> Self;
+}
+
+impl Elem for f32 {
+    #[inline(always)]
+    fn to_f32(self) -> f32 {
+        self
+    }
+    #[inline(always)]
+    fn from_f32(v: f32) -> Self {
+        v
+    }
+}
+
+impl Elem for f16 {
+    #[inline(always)]
+    fn to_f32(self) -> f32 {
+        f16::to_f32(self)
+    }
+    #[inline(always)]
+    fn from_f32(v: f32) -> Self {
+        f16::from_f32(v)
+    }
+}

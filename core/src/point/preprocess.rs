@@ -1,0 +1,71 @@
+//! The optional preprocessing of KPPillars / KPPillarsBEV (SPEC 4): KPConv layers on all
+//! points (queries = supports), each KPConv → BN → ReLU, no residual; the result is appended to
+//! the normalised raw features: `[raw 5 ‖ 64]`.
+
+use crate::error::Error;
+use crate::grid::neighbors::RadiusIndex;
+use crate::model::config::{Preprocess, RAW_FEATURES};
+use crate::model::weights::WeightCursor;
+use crate::num::Elem;
+use crate::point::kpconv::{kpconv_at, Rows};
+
+/// Scratch of the preprocessing.
+pub struct PreBuffers<'b, T> {
+    pub ping: &'b mut [T],
+    pub pong: &'b mut [T],
+    pub cand: &'b mut [u64],
+    pub nb: &'b mut [u32],
+    pub acc: &'b mut [f32],
+}
+
+/// Runs the layers over `n` points; `feat` has `stride` columns, the raw features in the
+/// first 5, and receives the output in columns `5 .. 5 + channels`. Returns the number of
+/// truncated neighbour lists (counted in the first layer).
+#[allow(clippy::too_many_arguments)]
+pub fn preprocess<T: Elem>(
+    p: &Preprocess,
+    kernel_points: usize,
+    index: &RadiusIndex<'_>,
+    pos: &[f32],
+    n: usize,
+    feat: &mut [T],
+    stride: usize,
+    weights: &mut WeightCursor<'_, T>,
+    buf: PreBuffers<'_, T>,
+) -> Result<u32, Error> {
+    let c = p.channels as usize;
+    let PreBuffers { ping, pong, cand, nb, acc } = buf;
+    let mut truncated = 0u32;
+    let mut c_in = RAW_FEATURES;
+    for l in 0..p.layers as usize {
+        let layer = weights.kpconv(c_in, c, kernel_points)?;
+        let (src, dst): (Rows<'_, T>, &mut [T]) = if l == 0 {
+            (Rows { data: feat, stride, offset: 0, channels: RAW_FEATURES }, &mut *ping)
+        } else if l % 2 == 1 {
+            (Rows { data: ping, stride: c, offset: 0, channels: c }, &mut *pong)
+        } else {
+            (Rows { data: pong, stride: c, offset: 0, channels: c }, &mut *ping)
+        };
+        for i in 0..n {
+            let Some(q) = pos.get(2 * i..2 * i + 2) else { break };
+            let q = [q[0], q[1]];
+            let (k, trunc) = index.query(pos, q, cand, nb);
+            if l == 0 && trunc {
+                truncated += 1;
+            }
+            let Some(o) = dst.get_mut(i * c..i * c + c) else { break };
+            kpconv_at(q, nb.get(..k).unwrap_or(&[]), pos, src, &layer, p.rho_k, acc, o);
+        }
+        c_in = c;
+    }
+    let last: &[T] = if p.layers % 2 == 1 { ping } else { pong };
+    for i in 0..n {
+        let (Some(s), Some(d)) =
+            (last.get(i * c..i * c + c), feat.get_mut(i * stride + RAW_FEATURES..i * stride + RAW_FEATURES + c))
+        else {
+            break;
+        };
+        d.copy_from_slice(s);
+    }
+    Ok(truncated)
+}

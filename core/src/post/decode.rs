@@ -1,0 +1,124 @@
+//! Decoding (SPEC 7): every head cell and class with `sigmoid(logit) ≥ score_threshold`
+//! becomes a candidate; the `pre_nms_top_k` best (score descending, ties by lower cell index,
+//! then lower class id) are decoded into boxes, NMS-filtered per class, and the first
+//! `max_detections` survivors are written in descending score order.
+
+use crate::model::config::{Config, REG_OUTPUTS};
+use crate::post::iou::BevBox;
+use crate::post::nms::nms_with;
+use crate::stats::FrameStats;
+
+/// One detected object, in the ego frame at detect time (see `docs/conventions.md`).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Detection {
+    /// Box centre (m).
+    pub x: f32,
+    pub y: f32,
+    /// Heading (rad, counter-clockwise from +x, in (−π, π]).
+    pub yaw: f32,
+    /// Extent along the heading and across it (m).
+    pub length: f32,
+    pub width: f32,
+    /// Sigmoid confidence in [score_threshold, 1].
+    pub score: f32,
+    /// Index into the model's class names.
+    pub class_id: u32,
+}
+
+/// Decoding scratch, in the arena.
+pub struct DecodeBuffers<'b> {
+    /// One sort key per candidate (`Hh·Wh·num_classes`).
+    pub keys: &'b mut [u64],
+    /// `pre_nms_top_k × 5` decoded boxes `[x, y, yaw, length, width]`.
+    pub boxes: &'b mut [f32],
+    /// `max_detections` kept indices.
+    pub keep: &'b mut [u32],
+}
+
+/// Logistic function.
+#[inline]
+pub fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + libm::expf(-x))
+}
+
+/// Decodes the head maps (`cls [num_classes, Hh·Wh]`, `reg [groups·6, Hh·Wh]`) into `out`
+/// (length ≥ `buf.keep.len()`); returns the number of boxes written.
+pub fn decode(
+    cfg: &Config,
+    cls: &[f32],
+    reg: &[f32],
+    buf: DecodeBuffers<'_>,
+    out: &mut [Detection],
+    stats: &mut FrameStats,
+) -> usize {
+    let DecodeBuffers { keys, boxes, keep } = buf;
+    let g = &cfg.grid;
+    let shift = cfg.head_stride_log2 as usize;
+    let (hh, hw) = (g.height(shift), g.width(shift));
+    let plane = hh * hw;
+    let nc = cfg.num_classes as usize;
+    let stride = g.cell_at(shift);
+    let mut m = 0usize;
+    for c in 0..nc {
+        let Some(map) = cls.get(c * plane..c * plane + plane) else { break };
+        for (cell, &logit) in map.iter().enumerate() {
+            let score = sigmoid(logit);
+            if score >= cfg.score_threshold && score.is_finite() {
+                if let Some(k) = keys.get_mut(m) {
+                    *k = ((!score.to_bits() as u64) << 32) | (cell * nc + c) as u64;
+                    m += 1;
+                }
+            }
+        }
+    }
+    stats.boxes_above_threshold = m as u32;
+    let keys = match keys.get_mut(..m) {
+        Some(k) => k,
+        None => return 0,
+    };
+    keys.sort_unstable();
+    let top = m.min(cfg.pre_nms_top_k as usize).min(boxes.len() / 5);
+    stats.boxes_before_nms = top as u32;
+    let group_of =
+        |class: usize| cfg.groups().iter().position(|gr| (class as u32) < gr.first_class + gr.num_classes).unwrap_or(0);
+    for (k, b) in keys.iter().take(top).zip(boxes.chunks_exact_mut(5)) {
+        let idx = (*k & 0xFFFF_FFFF) as usize;
+        let (cell, class) = (idx / nc.max(1), idx % nc.max(1));
+        let gi = group_of(class);
+        let Some(grp) = cfg.groups.get(gi) else { continue };
+        let mut r = [0.0f32; REG_OUTPUTS];
+        for (o, v) in r.iter_mut().enumerate() {
+            let raw = reg.get((gi * REG_OUTPUTS + o) * plane + cell).copied().unwrap_or(0.0);
+            *v = raw * grp.reg_std[o] + grp.reg_mean[o];
+        }
+        let (ix, iy) = (cell % hw.max(1), cell / hw.max(1));
+        b[0] = g.x_min + (ix as f32 + 0.5) * stride + r[2];
+        b[1] = g.y_min + (iy as f32 + 0.5) * stride + r[3];
+        b[2] = libm::atan2f(r[1], r[0]);
+        b[3] = libm::expf(r[5].clamp(-8.0, 8.0));
+        b[4] = libm::expf(r[4].clamp(-8.0, 8.0));
+    }
+    let keys = &*keys;
+    let boxes = &*boxes;
+    let class_of = |i: usize| keys.get(i).map(|k| ((k & 0xFFFF_FFFF) as usize % nc.max(1)) as u32);
+    let box_of = |i: usize| {
+        boxes.get(5 * i..5 * i + 5).map(|b| BevBox { x: b[0], y: b[1], yaw: b[2], length: b[3], width: b[4] })
+    };
+    let cap = keep.len().min(out.len());
+    let kept = nms_with(top, &class_of, &box_of, cfg.nms_iou, keep.get_mut(..cap).unwrap_or(&mut []));
+    for (o, &i) in out.iter_mut().zip(keep.iter().take(kept)) {
+        let i = i as usize;
+        let (Some(k), Some(b)) = (keys.get(i), boxes.get(5 * i..5 * i + 5)) else { continue };
+        *o = Detection {
+            x: b[0],
+            y: b[1],
+            yaw: b[2],
+            length: b[3],
+            width: b[4],
+            score: f32::from_bits(!((k >> 32) as u32)),
+            class_id: ((k & 0xFFFF_FFFF) as usize % nc.max(1)) as u32,
+        };
+    }
+    stats.boxes_after_nms = kept as u32;
+    kept
+}

@@ -1,0 +1,97 @@
+//! KPBEV renderer (SPEC 5): per point `[f_i ‖ x_i − x_a ‖ x_i − x_c ‖ x_c ‖ n]` → Linear → BN
+//! → ReLU; a KPConv at every anchor over all points within ρ_i → BN → ReLU; Linear → BN →
+//! ReLU; one-to-one onto the grid. Positions are metres in the reference ego frame.
+
+use crate::grid::anchors::{anchor_of, Anchors};
+use crate::grid::neighbors::RadiusIndex;
+use crate::model::config::Grid;
+use crate::model::weights::Packed;
+use crate::nn::linear::linear_relu;
+use crate::num::Elem;
+use crate::point::kpconv::{kpconv_at, Rows};
+
+/// The three layers of one scale.
+pub struct KpbevLayers<'w, T> {
+    pub linear1: Packed<'w, T>,
+    pub kpconv: Packed<'w, T>,
+    pub linear2: Packed<'w, T>,
+}
+
+/// Scratch of one KPBEV scale.
+pub struct KpbevBuffers<'b, T> {
+    /// `n × c` per-point features after Linear 1.
+    pub point_feat: &'b mut [T],
+    /// `anchors × c` outputs of Linear 2.
+    pub anchor_feat: &'b mut [T],
+    pub input: &'b mut [f32],
+    pub out: &'b mut [f32],
+    pub cand: &'b mut [u64],
+    pub nb: &'b mut [u32],
+    pub acc: &'b mut [f32],
+    pub kp_out: &'b mut [T],
+}
+
+/// Renders one scale into per-anchor features; returns the number of truncated neighbour lists.
+#[allow(clippy::too_many_arguments)]
+pub fn render_kpbev<T: Elem>(
+    grid: &Grid,
+    scale: usize,
+    rho_k: f32,
+    pos: &[f32],
+    feat: Rows<'_, T>,
+    anchors: &Anchors<'_>,
+    point_anchor: &[u32],
+    index: &RadiusIndex<'_>,
+    layers: &KpbevLayers<'_, T>,
+    buf: KpbevBuffers<'_, T>,
+) -> u32 {
+    let KpbevBuffers { point_feat, anchor_feat, input, out, cand, nb, acc, kp_out } = buf;
+    let c = layers.linear1.c_out;
+    let cp = feat.channels;
+    let w = grid.width(scale).max(1);
+    let n = point_anchor.len();
+    for (i, p) in pos.chunks_exact(2).enumerate().take(n) {
+        let a = point_anchor.get(i).copied().unwrap_or(u32::MAX) as usize;
+        let (Some(&cell), Some(m), Some(&cnt)) =
+            (anchors.cell.get(a), anchors.centroid.get(2 * a..2 * a + 2), anchors.count.get(a))
+        else {
+            continue;
+        };
+        let xa = anchor_of(grid, scale, cell as usize % w, cell as usize / w);
+        let Some(inp) = input.get_mut(..cp + 7) else { return 0 };
+        for (d, v) in inp.iter_mut().zip(feat.row(i).iter()) {
+            *d = v.to_f32();
+        }
+        let extra = [p[0] - xa[0], p[1] - xa[1], p[0] - m[0], p[1] - m[1], m[0], m[1], cnt as f32];
+        if let Some(e) = inp.get_mut(cp..cp + 7) {
+            e.copy_from_slice(&extra);
+        }
+        linear_relu(inp, &layers.linear1, out);
+        if let Some(dst) = point_feat.get_mut(i * c..i * c + c) {
+            for (d, v) in dst.iter_mut().zip(out.iter()) {
+                *d = T::from_f32(*v);
+            }
+        }
+    }
+    let pf = Rows { data: &*point_feat, stride: c, offset: 0, channels: c };
+    let c2 = layers.linear2.c_out;
+    let mut truncated = 0;
+    for a in 0..anchors.len {
+        let Some(&cell) = anchors.cell.get(a) else { break };
+        let q = anchor_of(grid, scale, cell as usize % w, cell as usize / w);
+        let (k, trunc) = index.query(pos, q, cand, nb);
+        truncated += trunc as u32;
+        kpconv_at(q, nb.get(..k).unwrap_or(&[]), pos, pf, &layers.kpconv, rho_k, acc, kp_out);
+        let Some(inp) = input.get_mut(..c) else { break };
+        for (d, v) in inp.iter_mut().zip(kp_out.iter()) {
+            *d = v.to_f32();
+        }
+        linear_relu(inp, &layers.linear2, out);
+        if let Some(dst) = anchor_feat.get_mut(a * c2..a * c2 + c2) {
+            for (d, v) in dst.iter_mut().zip(out.iter()) {
+                *d = T::from_f32(*v);
+            }
+        }
+    }
+    truncated
+}

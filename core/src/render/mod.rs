@@ -1,0 +1,20 @@
+//! Grid renderers (SPEC 5): PointPillars and KPBEV, one per scale with its own weights.
+
+pub mod kpbev;
+pub mod pillars;
+
+use crate::grid::anchors::Anchors;
+use crate::num::Elem;
+
+/// Writes anchor `a`'s features (`rows`, `c` per anchor) to its cell of the `[c, H·W]` map.
+pub fn scatter<T: Elem>(anchors: &Anchors<'_>, rows: &[T], c: usize, map: &mut [T]) {
+    let hw = map.len() / c.max(1);
+    for (a, &cell) in anchors.cell.iter().enumerate().take(anchors.len) {
+        let Some(src) = rows.get(a * c..a * c + c) else { break };
+        for (ch, v) in src.iter().enumerate() {
+            if let Some(d) = map.get_mut(ch * hw + cell as usize) {
+                *d = *v;
+            }
+        }
+    }
+}

@@ -1,0 +1,109 @@
+//! Astyx HiRes2019 (`radar_6455/*.txt`, `groundtruth_obj3d/*.json`): one front radar, one
+//! sweep per frame, boxes in the radar frame (identity calibration for radar_6455).
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use kpbev_core::RadarPoint;
+
+/// A reader error: the file and what is wrong.
+#[derive(Debug)]
+pub struct ReadError {
+    pub path: PathBuf,
+    pub reason: String,
+}
+
+impl fmt::Display for ReadError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}: {}", self.path.display(), self.reason)
+    }
+}
+
+impl std::error::Error for ReadError {}
+
+fn err(path: &Path, reason: impl Into<String>) -> ReadError {
+    ReadError { path: path.to_path_buf(), reason: reason.into() }
+}
+
+/// One labelled object (the radar frame; z and height kept for writing 3D boxes).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Object {
+    pub class: String,
+    pub center: [f64; 3],
+    /// `[length, width, height]`, length along the heading.
+    pub size: [f64; 3],
+    /// Heading about z (rad), from the orientation quaternion.
+    pub yaw: f64,
+    pub rotation: [f64; 4],
+}
+
+/// The radar points of frame `id` (z dropped; Mag used as the RCS feature).
+pub fn read_points(root: &Path, id: u32) -> Result<Vec<RadarPoint>, ReadError> {
+    let path = root.join("radar_6455").join(format!("{id:06}.txt"));
+    let text = std::fs::read_to_string(&path).map_err(|e| err(&path, e.to_string()))?;
+    parse_points(&text).map_err(|r| err(&path, r))
+}
+
+/// Parses the text of a radar file: a header line `X Y Z V_r Mag`, then one point a line.
+pub fn parse_points(text: &str) -> Result<Vec<RadarPoint>, String> {
+    let mut lines = text.lines().skip_while(|l| l.trim().is_empty());
+    let header = lines.next().ok_or("empty file")?;
+    let cols: Vec<&str> = header.split_whitespace().collect();
+    if cols != ["X", "Y", "Z", "V_r", "Mag"] {
+        return Err(format!("unexpected header {header:?}"));
+    }
+    let mut pts = Vec::new();
+    for (n, line) in lines.enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let v: Vec<f32> = line
+            .split_whitespace()
+            .map(|t| t.parse::<f32>().map_err(|_| format!("line {}: bad number {t:?}", n + 2)))
+            .collect::<Result<_, _>>()?;
+        if v.len() != 5 {
+            return Err(format!("line {}: {} values, expected 5", n + 2, v.len()));
+        }
+        pts.push(RadarPoint { x: v[0], y: v[1], v_r: v[3], rcs: v[4] });
+    }
+    Ok(pts)
+}
+
+/// The labelled objects of frame `id`.
+pub fn read_objects(root: &Path, id: u32) -> Result<Vec<Object>, ReadError> {
+    let path = root.join("groundtruth_obj3d").join(format!("{id:06}.json"));
+    let text = std::fs::read_to_string(&path).map_err(|e| err(&path, e.to_string()))?;
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| err(&path, e.to_string()))?;
+    let objs = v.get("objects").and_then(|o| o.as_array()).ok_or_else(|| err(&path, "no objects[]"))?;
+    let num3 = |o: &serde_json::Value, k: &str| -> Result<[f64; 3], ReadError> {
+        let a = o.get(k).and_then(|a| a.as_array()).ok_or_else(|| err(&path, format!("object without {k}")))?;
+        let f: Vec<f64> = a.iter().filter_map(|x| x.as_f64()).collect();
+        f.try_into().map_err(|_| err(&path, format!("{k} is not 3 numbers")))
+    };
+    let mut out = Vec::new();
+    for o in objs {
+        let class = o.get("classname").and_then(|c| c.as_str()).unwrap_or("").to_string();
+        let q: Vec<f64> = o
+            .get("orientation_quat")
+            .and_then(|a| a.as_array())
+            .map(|a| a.iter().filter_map(|x| x.as_f64()).collect())
+            .unwrap_or_default();
+        let rotation: [f64; 4] = q.try_into().map_err(|_| err(&path, "orientation_quat is not 4 numbers"))?;
+        let [w, x, y, z] = rotation;
+        let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
+        out.push(Object { class, center: num3(o, "center3d")?, size: num3(o, "dimension3d")?, yaw, rotation });
+    }
+    Ok(out)
+}
+
+/// The dataset root under `shared/`, if present: `$KPBEV_DATASETS/astyx-hires2019`, else
+/// `../shared/datasets/astyx-hires2019` from the current directory or the crate.
+pub fn default_root() -> Option<PathBuf> {
+    let mut cands = Vec::new();
+    if let Ok(d) = std::env::var("KPBEV_DATASETS") {
+        cands.push(PathBuf::from(d).join("astyx-hires2019"));
+    }
+    cands.push(PathBuf::from("../shared/datasets/astyx-hires2019"));
+    cands.push(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/datasets/astyx-hires2019"));
+    cands.into_iter().find(|p| p.join("radar_6455").is_dir())
+}

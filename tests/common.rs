@@ -1,0 +1,95 @@
+//! Shared helpers: test models, real Astyx frames, running frames through a detector.
+
+use std::path::PathBuf;
+use std::sync::OnceLock;
+
+use kpbev::astyx;
+use kpbev::model_file::{new_random_model, preset_config, Dtype};
+use kpbev_core::{arena_bytes, Capacities, Config, Detection, Detector, GridKind, Pose, Preset, RadarPoint, Size};
+
+/// The Astyx root, or None (and a printed reason) when the dataset is absent.
+pub fn astyx_root() -> Option<PathBuf> {
+    let r = astyx::default_root();
+    if r.is_none() {
+        eprintln!("skipping: ../shared/datasets/astyx-hires2019 is absent (set KPBEV_DATASETS)");
+    }
+    r
+}
+
+/// The compact backbone on a reduced Astyx grid (x 0..48 m, y −24..24 m, 96 × 96 cells):
+/// what loops over all presets use.
+pub fn reduced_config(p: Preset) -> Config {
+    let mut cfg = preset_config(p, GridKind::Astyx, Size::Compact);
+    cfg.grid.x_max = 48.0;
+    cfg.grid.y_min = -24.0;
+    cfg.grid.y_max = 24.0;
+    cfg
+}
+
+/// A random-weight model file of `cfg`.
+pub fn model(cfg: &Config, seed: u64, dtype: Dtype) -> Vec<u8> {
+    new_random_model(cfg, seed, dtype).expect("model")
+}
+
+/// The reduced compact model of every preset (f32, seed 1), built once.
+pub fn reduced_models() -> &'static [(Preset, Vec<u8>)] {
+    static M: OnceLock<Vec<(Preset, Vec<u8>)>> = OnceLock::new();
+    M.get_or_init(|| Preset::ALL.iter().map(|&p| (p, model(&reduced_config(p), 1, Dtype::F32))).collect())
+}
+
+/// Frames `ids` of Astyx, read once per call.
+pub fn astyx_frames(ids: std::ops::Range<u32>) -> Option<Vec<Vec<RadarPoint>>> {
+    let root = astyx_root()?;
+    Some(ids.map(|i| astyx::read_points(&root, i).expect("astyx frame")).collect())
+}
+
+/// Capacities for Astyx frames pushed as `sensors` sensors.
+pub fn caps(sensors: u32) -> Capacities {
+    Capacities { max_sensors: sensors, sweeps_per_sensor: 2, max_points_per_sweep: 10_000, max_detections: 500 }
+}
+
+/// A yaw-only pose.
+pub fn pose(x: f64, y: f64, yaw: f64) -> Pose {
+    Pose { translation: [x, y, 0.0], rotation: [(yaw / 2.0).cos(), 0.0, 0.0, (yaw / 2.0).sin()] }
+}
+
+/// The mounting of test sensor `s` of a multi-sensor rig (sensor 0 at the origin).
+pub fn mount(s: u32) -> Pose {
+    pose(0.3 * s as f64, -0.2 * s as f64, 0.02 * s as f64)
+}
+
+/// Feeds one frame: every sensor sees the same Astyx points at its mounting, at time `t`.
+pub fn push_frame(det: &mut Detector<'_>, sensors: u32, t: u64, ego: &Pose, pts: &[RadarPoint]) {
+    for s in 0..sensors {
+        det.push_sweep(s, t, &mount(s), ego, pts).expect("push_sweep");
+    }
+}
+
+/// A detector for `model` in a fresh arena (leaked for the test's lifetime).
+pub fn detector(model: &[u8], caps: &Capacities) -> Detector<'static> {
+    let n = arena_bytes(model, caps).expect("arena_bytes");
+    let arena: &'static mut [u8] = Box::leak(vec![0u8; n].into_boxed_slice());
+    Detector::new(model, caps, arena).expect("Detector::new")
+}
+
+/// Output buffer for `caps`.
+pub fn out_buf(caps: &Capacities) -> Vec<Detection> {
+    vec![Detection::default(); caps.max_detections as usize]
+}
+
+/// Bit patterns of detections, for exact comparison.
+pub fn bits(d: &[Detection]) -> Vec<[u32; 7]> {
+    d.iter()
+        .map(|d| {
+            [
+                d.x.to_bits(),
+                d.y.to_bits(),
+                d.yaw.to_bits(),
+                d.length.to_bits(),
+                d.width.to_bits(),
+                d.score.to_bits(),
+                d.class_id,
+            ]
+        })
+        .collect()
+}

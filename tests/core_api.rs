@@ -1,0 +1,61 @@
+//! The public API end to end: every preset on real frames, names, stats, stage times, and
+//! one full-size frame (the paper's backbone on the full Astyx grid) per preset.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use crate::common::*;
+use kpbev::model_file::{preset_config, Dtype};
+use kpbev_core::{Clock, GridKind, Pose, Preset, Size};
+
+struct FakeClock(AtomicU64);
+impl Clock for FakeClock {
+    fn now_ns(&self) -> u64 {
+        self.0.fetch_add(1000, Ordering::Relaxed)
+    }
+}
+
+#[test]
+fn stats_names_and_stage_times() {
+    let Some(frames) = astyx_frames(42..43) else { return };
+    let caps = caps(1);
+    let (_, model) = &reduced_models()[7];
+    let mut det = detector(model, &caps);
+    assert_eq!(det.class_name(0), Some("car"));
+    assert_eq!(det.class_name(1), None);
+    assert_eq!(det.stage_times().total_ns, 0);
+    let clock: &'static FakeClock = Box::leak(Box::new(FakeClock(AtomicU64::new(0))));
+    det.set_clock(clock);
+    let mut out = out_buf(&caps);
+    det.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, &frames[0]).unwrap();
+    let n = det.detect(0, &Pose::IDENTITY, &mut out).unwrap();
+    let s = *det.stats();
+    assert_eq!(s.points_in as usize, frames[0].len());
+    assert_eq!(s.points_used + s.points_dropped_outside_grid + s.points_dropped_nonfinite, s.points_in);
+    assert!(s.anchors[0] > 0 && s.anchors[0] <= s.points_used);
+    assert!(s.anchors[3] > 0 && s.anchors[3] <= s.anchors[2] && s.anchors[2] <= s.anchors[1]);
+    assert_eq!(s.boxes_after_nms as usize, n);
+    assert!(s.boxes_before_nms >= s.boxes_after_nms && s.boxes_above_threshold >= s.boxes_before_nms);
+    let t = det.stage_times();
+    assert!(t.total_ns > 0 && t.backbone_ns > 0 && t.rendering_ns.iter().all(|&r| r > 0));
+    // Boxes are sorted by score and finite.
+    for w in out[..n].windows(2) {
+        assert!(w[0].score >= w[1].score);
+    }
+    assert!(out[..n].iter().all(|d| d.x.is_finite() && d.y.is_finite() && d.length > 0.0 && d.width > 0.0));
+}
+
+#[test]
+fn full_size_frame_per_preset() {
+    let Some(frames) = astyx_frames(320..321) else { return };
+    let caps = caps(1);
+    for p in Preset::ALL {
+        let cfg = preset_config(p, GridKind::Astyx, Size::Paper);
+        let m = model(&cfg, 9, Dtype::F32);
+        let mut det = detector(&m, &caps);
+        let mut out = out_buf(&caps);
+        det.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, &frames[0]).unwrap();
+        let n = det.detect(0, &Pose::IDENTITY, &mut out).unwrap();
+        assert!(n >= 20, "{}: {n} boxes", p.name());
+        assert_eq!(det.stats().anchors[0] > 0, true);
+    }
+}

@@ -1,0 +1,12 @@
+//! Integration tests of kpbev (one binary; modules inside). Real data comes from
+//! `../shared/datasets`; tests that need it print why they skip when it is absent.
+
+mod alloc_count;
+mod common;
+mod core_api;
+mod core_arena;
+mod core_bad_input;
+mod core_determinism;
+mod core_f16;
+mod core_stages;
+mod core_zero_heap;
