@@ -18,6 +18,9 @@ pub enum Dtype {
     F16,
 }
 
+/// A named tensor: name, shape, values (row-major).
+pub type Tensor = (String, Vec<usize>, Vec<f32>);
+
 /// The config as the JSON text of the `kpbev.config` metadata.
 pub fn config_json(cfg: &Config) -> String {
     let mut s = String::new();
@@ -28,7 +31,7 @@ pub fn config_json(cfg: &Config) -> String {
 
 /// Serialises tensors (name → shape, values) and a config into a safetensors file.
 /// Tensors are written in the given order.
-pub fn write_model(cfg: &Config, tensors: &[(String, Vec<usize>, Vec<f32>)], dtype: Dtype) -> Vec<u8> {
+pub fn write_model(cfg: &Config, tensors: &[Tensor], dtype: Dtype) -> Vec<u8> {
     let mut header = serde_json::Map::new();
     let mut meta = serde_json::Map::new();
     meta.insert("kpbev.format_version".into(), FORMAT_VERSION.to_string().into());
@@ -51,7 +54,7 @@ pub fn write_model(cfg: &Config, tensors: &[(String, Vec<usize>, Vec<f32>)], dty
         header.insert(name.clone(), entry);
     }
     let mut h = serde_json::to_vec(&serde_json::Value::Object(header)).unwrap_or_default();
-    while h.len() % 8 != 0 {
+    while !h.len().is_multiple_of(8) {
         h.push(b' ');
     }
     let mut out = Vec::with_capacity(8 + h.len() + data.len());
@@ -98,7 +101,7 @@ pub fn unit_kernel(k: usize) -> Vec<[f64; 2]> {
 /// A model of `preset` on `grid` with deterministic random weights: He-normal weights,
 /// BatchNorm statistics away from identity, and head biases that make it emit boxes (a score
 /// prior of about 0.3 and car-sized boxes). Radii of each KPConv come from the config.
-pub fn random_model(cfg: &Config, seed: u64) -> Result<Vec<(String, Vec<usize>, Vec<f32>)>, Error> {
+pub fn random_model(cfg: &Config, seed: u64) -> Result<Vec<Tensor>, Error> {
     let mut rng = Rng::new(seed);
     let mut radius = std::collections::VecDeque::new();
     // Radii of the KPConv layers in execution order.
@@ -172,7 +175,7 @@ pub fn random_model(cfg: &Config, seed: u64) -> Result<Vec<(String, Vec<usize>, 
             match l.kind {
                 LayerKind::ConvBias => std *= 0.1,
                 // A KPConv sums over tens of neighbours.
-                LayerKind::KpConvBn { .. } => std *= 0.25,
+                LayerKind::KpConvBn { .. } => std *= 0.1,
                 _ => {}
             }
             (0..numel).map(|_| (rng.normal() * std) as f32).collect()

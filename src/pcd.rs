@@ -67,10 +67,8 @@ pub fn parse(bytes: &[u8]) -> Result<Vec<PcdPoint>, String> {
         let (key, rest) = line.split_once(' ').unwrap_or((line, ""));
         match key {
             "FIELDS" => fields_ok = rest.trim() == FIELDS,
-            "SIZE" => {
-                if rest.trim() != "4 4 4 1 2 4 4 4 4 4 1 1 1 1 1 1 1 1" {
-                    return Err(format!("unexpected SIZE {rest:?}"));
-                }
+            "SIZE" if rest.trim() != "4 4 4 1 2 4 4 4 4 4 1 1 1 1 1 1 1 1" => {
+                return Err(format!("unexpected SIZE {rest:?}"));
             }
             "HEIGHT" if rest.trim() != "1" => return Err(format!("HEIGHT {rest:?}, expected 1")),
             "POINTS" => points = Some(rest.trim().parse::<usize>().map_err(|_| format!("bad POINTS {rest:?}"))?),

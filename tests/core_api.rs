@@ -56,6 +56,6 @@ fn full_size_frame_per_preset() {
         det.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, &frames[0]).unwrap();
         let n = det.detect(0, &Pose::IDENTITY, &mut out).unwrap();
         assert!(n >= 20, "{}: {n} boxes", p.name());
-        assert_eq!(det.stats().anchors[0] > 0, true);
+        assert!(det.stats().anchors[0] > 0);
     }
 }

@@ -26,14 +26,14 @@ fn exact_size_at_every_offset() {
 /// Pinned arena bytes of each reduced preset at `caps(2)`. A change here is a change of the
 /// memory contract: update the table only on purpose, and say so in the commit.
 const PINNED: [(&str, usize); 8] = [
-    ("pointpillars-ss", 0),
-    ("pointpillars-ms", 0),
-    ("kppillars-ss", 0),
-    ("kppillars-ms", 0),
-    ("kpbev-ss", 0),
-    ("kpbev-ms", 0),
-    ("kppillarsbev-ss", 0),
-    ("kppillarsbev-ms", 0),
+    ("pointpillars-ss", 11528383),
+    ("pointpillars-ms", 12842687),
+    ("kppillars-ss", 42776703),
+    ("kppillars-ms", 44140159),
+    ("kpbev-ss", 22031935),
+    ("kpbev-ms", 24136831),
+    ("kppillarsbev-ss", 53280191),
+    ("kppillarsbev-ms", 55434303),
 ];
 
 #[test]
@@ -75,4 +75,130 @@ fn overflowing_capacities_are_an_error_not_a_panic() {
         max_detections: 500,
     };
     assert!(matches!(arena_bytes(model, &huge), Err(Error::CapacityExceeded { .. })));
+}
+
+/// `docs/safety.md`'s formula of `arena_bytes`, computed here from the config alone.
+fn formula(cfg: &kpbev_core::Config, caps: &Capacities, f16: bool) -> usize {
+    let pad = |b: usize| b.div_ceil(64) * 64;
+    let e = if f16 { 2 } else { 4 };
+    let (s, r, p) = (caps.max_sensors as usize, caps.sweeps_per_sensor as usize, caps.max_points_per_sweep as usize);
+    let n = s * r * p;
+    let g = &cfg.grid;
+    let plane = |i: usize| g.width(i) * g.height(i);
+    let rc = cfg.render_channels as usize;
+    let scales = cfg.num_scales();
+    // Weights: every `.weight` tensor; biases: one per output channel (+ 2 per kernel point).
+    let (mut w, mut b) = (0usize, 0usize);
+    kpbev_core::model::for_each_tensor(cfg, &mut |name, shape| {
+        let name = name.as_str();
+        if name.ends_with(".weight") && !name.ends_with(".bn.weight") {
+            w += shape.iter().product::<usize>();
+        }
+        if name.ends_with(".bn.bias") || name.ends_with(".cls.bias") || name.ends_with(".reg.bias") {
+            b += shape[0];
+        }
+        if name.ends_with(".kernel_points") {
+            b += shape[0] * shape[1];
+        }
+        Ok(())
+    })
+    .unwrap();
+    let slots = |k: usize| (2 * k).max(16).next_power_of_two();
+    let cp = cfg.point_channels();
+    let pre = cfg.preprocess.map_or(0, |p| p.channels as usize);
+    let a0 = n.min(plane(0));
+    let cmax = rc.max(pre).max(5);
+    let k = cfg.kernel_points as usize;
+    let kp = cfg.renderer == kpbev_core::Renderer::Kpbev;
+    let point_phase = [
+        2 * n * 4,
+        n * cp * e,
+        n * 4,
+        slots(n) * 8,
+        slots(n) * 4,
+        (n + 1) * 4,
+        n * 4,
+        n * 4,
+        n * 4,
+        n * 8,
+        cfg.max_neighbors as usize * 4,
+        (k * cmax + cmax) * 4,
+        n * pre * e,
+        n * pre * e,
+        slots(a0) * 8,
+        slots(a0) * 4,
+        a0 * 4,
+        a0 * 4,
+        2 * a0 * 4,
+        if kp { n * rc * e } else { 0 },
+        a0 * rc * e,
+        (cp + 7).max(rc) * 4,
+        rc * 4,
+        rc * e,
+    ]
+    .iter()
+    .map(|&x| pad(x))
+    .sum::<usize>();
+    let hs = cfg.head_stride_log2 as usize;
+    let hp = plane(hs);
+    let mut cnn = vec![
+        cfg.num_classes as usize * hp,
+        cfg.num_groups as usize * 6 * hp,
+        cfg.head_channels as usize * hp,
+        cfg.head_channels as usize * hp,
+        cfg.stem_channels as usize * plane(0),
+        cfg.stem_channels as usize * plane(0),
+    ];
+    let (mut t1, mut t2, mut x) = (0, 0, 0);
+    for st in 0..4 {
+        let concat = if st + 1 < scales { rc } else { 0 };
+        cnn.push((cfg.stage_out(st) + concat) * plane(st + 1));
+        t1 = t1.max(cfg.stage_widths[st] as usize * plane(st));
+        t2 = t2.max(cfg.stage_widths[st] as usize * plane(st + 1));
+        x = x.max(cfg.stage_out(st) * plane(st + 1));
+    }
+    cnn.extend([t1, t2, x, x]);
+    let mut up = 0;
+    for j in 0..4 {
+        let l = if j >= cfg.head_stage() { cfg.fpn_channels as usize * plane(j + 1) } else { 0 };
+        up = up.max(l);
+        cnn.push(l);
+    }
+    cnn.push(up);
+    let mut cnn_bytes: usize = cnn.iter().map(|&l| pad(l * 4)).sum();
+    cnn_bytes += pad(cfg.num_classes as usize * hp * 8)
+        + pad(cfg.pre_nms_top_k as usize * 5 * 4)
+        + pad(caps.max_detections as usize * 4);
+    let mut total = pad(s * r * 16 * 8) + pad(s * 3 * 8) + pad(s * r * p * 16) + pad(w * e) + pad(b * 4);
+    for i in 0..scales {
+        total += pad(rc * plane(i) * e);
+    }
+    total + point_phase.max(cnn_bytes) + 63
+}
+
+#[test]
+fn arena_bytes_equals_the_documented_formula() {
+    for (p, _) in reduced_models() {
+        for dtype in [kpbev::model_file::Dtype::F32, kpbev::model_file::Dtype::F16] {
+            for caps in [
+                caps(1),
+                caps(3),
+                Capacities { max_sensors: 5, sweeps_per_sensor: 5, max_points_per_sweep: 125, max_detections: 500 },
+            ] {
+                for cfg in [
+                    reduced_config(*p),
+                    kpbev::model_file::preset_config(*p, kpbev_core::GridKind::Nuscenes, kpbev_core::Size::Paper),
+                ] {
+                    let m = model(&cfg, 2, dtype);
+                    let f16 = dtype == kpbev::model_file::Dtype::F16;
+                    assert_eq!(
+                        arena_bytes(&m, &caps).unwrap(),
+                        formula(&cfg, &caps, f16),
+                        "{} {dtype:?} {caps:?}",
+                        p.name()
+                    );
+                }
+            }
+        }
+    }
 }

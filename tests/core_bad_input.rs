@@ -57,8 +57,8 @@ fn rejected_sweeps_change_nothing() {
         det.push_sweep(0, 1_500_000, &id, &id, &too_many),
         Err(Error::CapacityExceeded { capacity: Capacity::PointsPerSweep, limit: 10_000, requested: 10_001 })
     );
-    // The one accepted sweep is older than the valid run's window start? No: it is 1 s older,
-    // outside max_age (0.5 s), so it does not change the answer.
+    // The one accepted sweep (t = 1.0 s) lies outside the valid run's window (2.0 s − max_age
+    // 0.5 s), so the answer must equal the fresh detector's.
     assert_eq!(valid_run(&mut det, &pts), want);
 }
 
@@ -142,9 +142,9 @@ fn bad_model_files_are_rejected_with_the_tensor_named() {
         }
     };
     let mut t = tensors.clone();
-    t[3].1 = vec![t[3].2.len()];
-    let name3 = t[3].0.clone();
-    expect(t, ModelFault::BadShape, &name3);
+    t[0].1 = vec![t[0].2.len()];
+    let name0 = t[0].0.clone();
+    expect(t, ModelFault::BadShape, &name0);
     let mut t = tensors.clone();
     let removed = t.remove(10).0;
     expect(t, ModelFault::MissingTensor, &removed);
@@ -152,9 +152,9 @@ fn bad_model_files_are_rejected_with_the_tensor_named() {
     t.push(("render.9.linear.weight".into(), vec![2], vec![0.0, 1.0]));
     expect(t, ModelFault::UnexpectedTensor, "render.9.linear.weight");
     let mut t = tensors.clone();
-    t[0].2[5] = f32::NAN;
-    let name0 = t[0].0.clone();
-    expect(t, ModelFault::NonFinite, &name0);
+    t[2].2[5] = f32::NAN;
+    let name2 = t[2].0.clone();
+    expect(t, ModelFault::NonFinite, &name2);
     // A dtype other than F32/F16.
     let mut m = write_model(&cfg, &tensors, Dtype::F32);
     let hl = u64::from_le_bytes(m[..8].try_into().unwrap()) as usize;

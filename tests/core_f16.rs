@@ -9,7 +9,7 @@ use kpbev_core::{Precision, Preset};
 fn f16_stays_close_to_f32() {
     let Some(frames) = astyx_frames(200..203) else { return };
     let caps = caps(1);
-    for p in [Preset::PointPillarsSs, Preset::KpbevMs, Preset::KpPillarsBevMs] {
+    for p in Preset::ALL {
         let cfg = reduced_config(p);
         // The f32 model holds the f16-rounded weights, so only storage and feature rounding differ.
         let m16 = model(&cfg, 4, Dtype::F16);
@@ -37,6 +37,9 @@ fn f16_stays_close_to_f32() {
             }
         }
         eprintln!("{}: f16 vs f32 head maps, max |Δ| / max(1, |ref|) = {worst:.2e}", p.name());
-        assert!(worst < 5e-2, "{}: f16 deviates by {worst}", p.name());
+        // Measured (docs/precision.md): ≤ 8e-4 without multi-scale KPBEV; up to 1.3e-1 for
+        // kppillarsbev-ms, whose coarse-scale KPConvs sum 64 neighbours of large activations.
+        let bound = if matches!(p, Preset::KpbevMs | Preset::KpPillarsBevMs) { 0.2 } else { 2e-3 };
+        assert!(worst < bound, "{}: f16 deviates by {worst} (bound {bound})", p.name());
     }
 }

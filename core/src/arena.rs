@@ -130,9 +130,9 @@ impl Sizes {
         let stem_len = mul(cfg.stem_channels as usize, plane(0)?)?;
         let mut stage_len = [0; STAGES];
         let (mut t1_len, mut t2_len, mut x_len) = (0, 0, 0);
-        for s in 0..STAGES {
+        for (s, len) in stage_len.iter_mut().enumerate() {
             let concat = if s + 1 < cfg.num_scales() { rc } else { 0 };
-            stage_len[s] = mul(cfg.stage_out(s) + concat, plane(s + 1)?)?;
+            *len = mul(cfg.stage_out(s) + concat, plane(s + 1)?)?;
             let w = cfg.stage_widths[s] as usize;
             t1_len = t1_len.max(mul(w, plane(s)?)?);
             t2_len = t2_len.max(mul(w, plane(s + 1)?)?);

@@ -396,7 +396,7 @@ impl Config {
         if self.scales != 1 && self.scales != 4 {
             return bad("scales");
         }
-        let ch_ok = |c: u32| c >= 1 && c <= MAX_CHANNELS;
+        let ch_ok = |c: u32| (1..=MAX_CHANNELS).contains(&c);
         if !ch_ok(self.render_channels) {
             return bad("render_channels");
         }

@@ -799,6 +799,29 @@ mod tests {
     }
 
     #[test]
+    fn entries_and_ordering() {
+        let v = root(r#"{"b": 1, "a\u0062": [2], "ab": {}, "": null}"#).unwrap();
+        let keys: std::vec::Vec<std::vec::Vec<u8>> = v.entries().map(|(k, _)| string(&k)).collect();
+        assert_eq!(keys, [&b"b"[..], b"ab", b"ab", b""]);
+        assert_eq!(v.entries().count(), v.len());
+        assert_eq!(v.entries().nth(1).unwrap().1.index(0).unwrap().as_u64(), Some(2));
+        assert_eq!(v.get("b").unwrap().entries().count(), 0);
+        assert_eq!(root("[1, 2]").unwrap().entries().count(), 0);
+        let k: std::vec::Vec<JsonValue<'_>> = v.entries().map(|(k, _)| k).collect();
+        // Escaped and plain spellings of one string are equal; order is by decoded bytes.
+        assert_eq!(k[1].str_cmp(&k[2]), Ordering::Equal);
+        assert_eq!(k[2].str_cmp(&k[1]), Ordering::Equal);
+        assert_eq!(k[0].str_cmp(&k[1]), Ordering::Greater);
+        assert_eq!(k[1].str_cmp(&k[0]), Ordering::Less);
+        assert_eq!(k[3].str_cmp(&k[2]), Ordering::Less);
+        assert!(k[1].str_eq("ab") && k[2].str_eq("ab") && k[3].str_eq(""));
+        let e = root_esc(r#"[\"ab\", \"a\\u0062\", \"b\"]"#).unwrap();
+        assert_eq!(e.index(0).unwrap().str_cmp(&k[1]), Ordering::Equal);
+        assert_eq!(e.index(1).unwrap().str_cmp(&k[2]), Ordering::Equal);
+        assert_eq!(e.index(2).unwrap().str_cmp(&k[2]), Ordering::Greater);
+    }
+
+    #[test]
     fn strings_and_escapes() {
         let v = root(r#"["a\"b", "\\", "\/", "\n\t\r\b\f", "\u0041\u00e9\u20ac", "\ud83d\ude00", "ü"]"#).unwrap();
         let want: [&[u8]; 7] = [

@@ -164,8 +164,11 @@ pub fn for_each_layer(cfg: &Config, f: &mut dyn FnMut(&Layer) -> Result<(), Erro
     Ok(())
 }
 
+/// A callback over `(tensor name, shape)`.
+pub type TensorVisitor<'f> = dyn FnMut(&Name, &[usize]) -> Result<(), Error> + 'f;
+
 /// Calls `f(name, shape)` for every tensor the model file must hold, in layer order.
-pub fn for_each_tensor(cfg: &Config, f: &mut dyn FnMut(&Name, &[usize]) -> Result<(), Error>) -> Result<(), Error> {
+pub fn for_each_tensor(cfg: &Config, f: &mut TensorVisitor<'_>) -> Result<(), Error> {
     for_each_layer(cfg, &mut |layer| {
         let t = |suffix: &str| {
             let mut n = layer.prefix;
@@ -328,7 +331,7 @@ pub fn pack<T: Elem>(cfg: &Config, st: &SafeTensors<'_>, w: &mut [T], b: &mut [f
             LayerKind::KpConvBn { kernel_points } => Some(kernel_points),
             _ => None,
         };
-        let per_out = if co == 0 { 0 } else { wl / co };
+        let per_out = wl.checked_div(co).unwrap_or(0);
         for (i, d) in wdst.iter_mut().enumerate() {
             let c = if kp.is_some() { i % co.max(1) } else { i / per_out.max(1) };
             *d = T::from_f32(weight.get_f32(i).unwrap_or(0.0) * scale(c));

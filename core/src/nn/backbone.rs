@@ -43,8 +43,8 @@ pub fn backbone<T: Elem>(
         let layer = wc.conv(c_in, sc, 3)?;
         match l {
             0 => conv2d(g0, shape, &layer, sa, false, true),
-            _ if l % 2 == 1 => conv2d(&**sa, shape, &layer, sb, false, true),
-            _ => conv2d(&**sb, shape, &layer, sa, false, true),
+            _ if l % 2 == 1 => conv2d(sa, shape, &layer, sb, false, true),
+            _ => conv2d(sb, shape, &layer, sa, false, true),
         }
     }
     let stem_out: &[f32] = if cfg.stem_convs % 2 == 1 { sa } else { sb };
@@ -81,15 +81,15 @@ pub fn backbone<T: Elem>(
                     let c1 = wc.conv(c_in, width, 3)?;
                     conv2d(src, ConvShape { h, w, k: 3, stride }, &c1, t1, false, true);
                     let c2 = wc.conv(width, width, 3)?;
-                    conv2d(&**t1, ConvShape { h: oh, w: ow, k: 3, stride: 1 }, &c2, dst, true, true);
+                    conv2d(t1, ConvShape { h: oh, w: ow, k: 3, stride: 1 }, &c2, dst, true, true);
                 }
                 Block::Bottleneck => {
                     let c1 = wc.conv(c_in, width, 1)?;
                     conv2d(src, ConvShape { h, w, k: 1, stride: 1 }, &c1, t1, false, true);
                     let c2 = wc.conv(width, width, 3)?;
-                    conv2d(&**t1, ConvShape { h, w, k: 3, stride }, &c2, t2, false, true);
+                    conv2d(t1, ConvShape { h, w, k: 3, stride }, &c2, t2, false, true);
                     let c3 = wc.conv(width, c_out, 1)?;
-                    conv2d(&**t2, ConvShape { h: oh, w: ow, k: 1, stride: 1 }, &c3, dst, true, true);
+                    conv2d(t2, ConvShape { h: oh, w: ow, k: 1, stride: 1 }, &c3, dst, true, true);
                 }
             }
         }

@@ -43,7 +43,7 @@ pub fn fpn<T: Elem>(
     let (th, tw) = dims(cfg, top + 1);
     let lat = wc.conv(cfg.stage_out(top), f, 1)?;
     if let (Some(src), Some(dst)) = (stages.get(top), buf.level.get_mut(top)) {
-        conv2d(&**src, ConvShape { h: th, w: tw, k: 1, stride: 1 }, &lat, dst, false, false);
+        conv2d(src, ConvShape { h: th, w: tw, k: 1, stride: 1 }, &lat, dst, false, false);
     }
     for j in (h..top).rev() {
         let (ah, aw) = dims(cfg, j + 2);
@@ -55,7 +55,7 @@ pub fn fpn<T: Elem>(
         conv2d(&*buf.up, ConvShape { h: oh, w: ow, k: 3, stride: 1 }, &up, dst, false, true);
         let lat = wc.conv(cfg.stage_out(j), f, 1)?;
         if let Some(src) = stages.get(j) {
-            conv2d(&**src, ConvShape { h: oh, w: ow, k: 1, stride: 1 }, &lat, dst, true, false);
+            conv2d(src, ConvShape { h: oh, w: ow, k: 1, stride: 1 }, &lat, dst, true, false);
         }
     }
     Ok(())

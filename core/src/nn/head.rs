@@ -37,10 +37,10 @@ pub fn heads<T: Elem>(
             let c_in = if t == 0 { f } else { hc };
             let layer = wc.conv(c_in, hc, 3)?;
             if cur == 1 {
-                conv2d(&**ta, shape, &layer, tb, false, true);
+                conv2d(ta, shape, &layer, tb, false, true);
                 cur = 2;
             } else if cur == 2 {
-                conv2d(&**tb, shape, &layer, ta, false, true);
+                conv2d(tb, shape, &layer, ta, false, true);
                 cur = 1;
             } else {
                 conv2d(x, shape, &layer, ta, false, true);
