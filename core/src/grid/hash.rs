@@ -50,8 +50,12 @@ impl<'b> CellTable<'b> {
     }
 
     /// The id of `key`, inserting it with the next id if new: `(id, inserted)`.
-    /// `None` when the table is full (never with `slots_for(n)` slots and ≤ n keys).
+    /// `None` when the table is full (never with `slots_for(n)` slots and ≤ n keys), and for
+    /// the reserved key [`EMPTY`].
     pub fn insert(&mut self, key: u64) -> Option<(u32, bool)> {
+        if key == EMPTY {
+            return None;
+        }
         let cap = self.keys.len();
         let mut i = (mix(key) as usize) & self.mask;
         for _ in 0..cap {
@@ -71,8 +75,11 @@ impl<'b> CellTable<'b> {
         None
     }
 
-    /// The id of `key`, if present.
+    /// The id of `key`, if present (never for the reserved key [`EMPTY`]).
     pub fn get(&self, key: u64) -> Option<u32> {
+        if key == EMPTY {
+            return None;
+        }
         let cap = self.keys.len();
         let mut i = (mix(key) as usize) & self.mask;
         for _ in 0..cap {
@@ -116,6 +123,17 @@ mod tests {
         }
         assert_eq!(t.insert(99), None);
         assert_eq!(t.get(99), None);
+    }
+
+    #[test]
+    fn the_reserved_key_is_never_found() {
+        let mut k = [0u64; 16];
+        let mut v = [0u32; 16];
+        let mut t = CellTable::new(&mut k, &mut v);
+        assert_eq!(t.insert(EMPTY), None);
+        assert_eq!(t.get(EMPTY), None);
+        assert_eq!(t.insert(5), Some((0, true)));
+        assert_eq!(t.get(EMPTY), None);
     }
 
     #[test]

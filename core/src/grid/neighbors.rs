@@ -37,7 +37,7 @@ fn bin(v: f32, origin: f32, r: f32) -> i64 {
 
 #[inline]
 fn key(cx: i64, cy: i64) -> u64 {
-    ((cy as u64 & 0xFFFF_FFFF) << 32) | (cx as u64 & 0xFFFF_FFFF)
+    (((cy as u64) & 0xFFFF_FFFF) << 32) | ((cx as u64) & 0xFFFF_FFFF)
 }
 
 impl<'b> RadiusIndex<'b> {
