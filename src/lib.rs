@@ -4,6 +4,7 @@
 //! and demos), reading datasets (Astyx HiRes2019), and the `kpbev` command line.
 
 pub mod astyx;
+pub mod demo;
 pub mod model_file;
 pub mod pcd;
 pub mod rng;

@@ -22,6 +22,12 @@ enum Cmd {
         #[command(subcommand)]
         cmd: ModelCmd,
     },
+    /// The main job: a model over the 80 Astyx validation frames, with a summary.
+    Demo {
+        /// Astyx HiRes2019 root (default: ../shared/datasets/astyx-hires2019).
+        #[arg(long)]
+        astyx: Option<PathBuf>,
+    },
     /// Run a model over dataset frames and print the boxes.
     Detect {
         /// The model file (safetensors).
@@ -132,6 +138,14 @@ fn run(cli: Cli) -> Result<(), String> {
                 }
             }
             println!("arena bytes for {sensors} sensors x {sweeps} sweeps x {points} points, 500 detections: {need}");
+            Ok(())
+        }
+        Cmd::Demo { astyx: root } => {
+            let root = root.or_else(astyx::default_root).ok_or(
+                "the Astyx dataset is absent: pass --astyx DIR (see ../shared/datasets/README.md)".to_string(),
+            )?;
+            let s = kpbev::demo::run(&root, &kpbev::demo::models_dir(), kpbev::demo::VAL_FRAMES)?;
+            print!("{}", kpbev::demo::format(&s));
             Ok(())
         }
         Cmd::Detect { model, astyx: root, frames } => {

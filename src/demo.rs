@@ -1,0 +1,141 @@
+//! `kpbev demo`: the main job in one command. Runs a model over the 80 Astyx validation frames
+//! (000320–000399) and prints a summary (frames, boxes, latency per stage). Uses the shipped
+//! model `models/astyx-kpbev-ms.safetensors` when present; otherwise a random-weight model,
+//! and says so loudly.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use kpbev_core::{arena_bytes, Capacities, Clock, Detection, Detector, GridKind, Pose, Preset, Size, StageTimes};
+
+use crate::astyx;
+use crate::model_file::{new_random_model, preset_config, Dtype};
+
+/// Astyx validation frames (the split of `models/README.md`).
+pub const VAL_FRAMES: std::ops::Range<u32> = 320..400;
+
+struct Mono(Instant);
+impl Clock for Mono {
+    fn now_ns(&self) -> u64 {
+        self.0.elapsed().as_nanos() as u64
+    }
+}
+
+/// The demo's summary.
+#[derive(Debug)]
+pub struct Summary {
+    pub model: String,
+    pub random_weights: bool,
+    pub frames: usize,
+    pub boxes: usize,
+    pub p50_ms: f64,
+    pub p99_ms: f64,
+    pub max_ms: f64,
+    pub stage_p50_ms: Vec<(&'static str, f64)>,
+    pub arena_bytes: usize,
+    pub detections: Vec<(u32, Vec<Detection>)>,
+}
+
+fn percentile(v: &mut [f64], p: f64) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    if v.is_empty() {
+        return 0.0;
+    }
+    let i = ((v.len() - 1) as f64 * p).round() as usize;
+    v[i.min(v.len() - 1)]
+}
+
+/// Loads the shipped model, or makes a random one (returned flag = random).
+pub fn demo_model(models_dir: &Path) -> Result<(String, Vec<u8>, bool), String> {
+    let shipped = models_dir.join("astyx-kpbev-ms.safetensors");
+    if shipped.is_file() {
+        let bytes = std::fs::read(&shipped).map_err(|e| format!("{}: {e}", shipped.display()))?;
+        return Ok((shipped.display().to_string(), bytes, false));
+    }
+    let cfg = preset_config(Preset::KpbevMs, GridKind::Astyx, Size::Compact);
+    let bytes = new_random_model(&cfg, 1, Dtype::F32).map_err(|e| e.to_string())?;
+    Ok(("kpbev-ms (compact) with RANDOM weights".into(), bytes, true))
+}
+
+/// Runs the demo over `frames` of the Astyx dataset at `root`.
+pub fn run(root: &Path, models_dir: &Path, frames: std::ops::Range<u32>) -> Result<Summary, String> {
+    let (name, model, random) = demo_model(models_dir)?;
+    let caps = Capacities { max_sensors: 1, sweeps_per_sensor: 1, max_points_per_sweep: 16_384, max_detections: 500 };
+    let need = arena_bytes(&model, &caps).map_err(|e| format!("{name}: {e}"))?;
+    let mut arena = vec![0u8; need];
+    let clock = Mono(Instant::now());
+    let mut det = Detector::new(&model, &caps, &mut arena).map_err(|e| format!("{name}: {e}"))?;
+    det.set_clock(&clock);
+    let mut out = vec![Detection::default(); caps.max_detections as usize];
+    let mut totals = Vec::new();
+    let mut stages: Vec<StageTimes> = Vec::new();
+    let mut detections = Vec::new();
+    let mut boxes = 0;
+    for id in frames {
+        let pts = astyx::read_points(root, id).map_err(|e| e.to_string())?;
+        det.reset();
+        det.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, &pts).map_err(|e| format!("frame {id:06}: {e}"))?;
+        let n = det.detect(0, &Pose::IDENTITY, &mut out).map_err(|e| format!("frame {id:06}: {e}"))?;
+        boxes += n;
+        let t = *det.stage_times();
+        totals.push(t.total_ns as f64 / 1e6);
+        stages.push(t);
+        detections.push((id, out[..n].to_vec()));
+    }
+    let frames = totals.len();
+    let med = |f: &dyn Fn(&StageTimes) -> u64| {
+        let mut v: Vec<f64> = stages.iter().map(|t| f(t) as f64 / 1e6).collect();
+        percentile(&mut v, 0.5)
+    };
+    let stage_p50_ms = vec![
+        ("aggregation", med(&|t| t.aggregation_ns)),
+        ("preprocessing", med(&|t| t.preprocessing_ns)),
+        ("rendering", med(&|t| t.rendering_ns.iter().sum())),
+        ("backbone+fpn", med(&|t| t.backbone_ns)),
+        ("heads", med(&|t| t.heads_ns)),
+        ("decode+nms", med(&|t| t.nms_ns)),
+    ];
+    let p50_ms = percentile(&mut totals, 0.5);
+    let p99_ms = percentile(&mut totals, 0.99);
+    let max_ms = totals.iter().copied().fold(0.0, f64::max);
+    Ok(Summary {
+        model: name,
+        random_weights: random,
+        frames,
+        boxes,
+        p50_ms,
+        p99_ms,
+        max_ms,
+        stage_p50_ms,
+        arena_bytes: need,
+        detections,
+    })
+}
+
+/// The summary as the table `kpbev demo` prints.
+pub fn format(s: &Summary) -> String {
+    let mut t = String::new();
+    if s.random_weights {
+        t.push_str("!!! NO TRAINED MODEL SHIPPED YET: this demo runs RANDOM weights. The boxes are meaningless;\n");
+        t.push_str("!!! it shows the pipeline, the memory and the latency, not detection quality.\n");
+    }
+    t.push_str(&format!("model        {}\n", s.model));
+    t.push_str(&format!("frames       {} (Astyx HiRes2019 val 000320-000399)\n", s.frames));
+    t.push_str(&format!("boxes        {} ({:.1} per frame)\n", s.boxes, s.boxes as f64 / s.frames.max(1) as f64));
+    t.push_str(&format!("arena        {} bytes ({:.1} MiB)\n", s.arena_bytes, s.arena_bytes as f64 / 1048576.0));
+    t.push_str(&format!("latency ms   p50 {:.2}  p99 {:.2}  max {:.2}  (one thread)\n", s.p50_ms, s.p99_ms, s.max_ms));
+    for (name, ms) in &s.stage_p50_ms {
+        t.push_str(&format!("  {name:<14} p50 {ms:.3} ms\n"));
+    }
+    t
+}
+
+/// Where `models/` is: beside the current directory or the crate.
+pub fn models_dir() -> PathBuf {
+    let here = PathBuf::from("models");
+    if here.is_dir() {
+        here
+    } else {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models")
+    }
+}
