@@ -10,3 +10,4 @@ mod core_determinism;
 mod core_f16;
 mod core_stages;
 mod core_zero_heap;
+mod model_format;

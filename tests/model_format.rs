@@ -1,0 +1,72 @@
+//! The model file across releases and byte alignments: every released format version loads,
+//! an unknown version is `UnsupportedModel`, and model bytes work at any address.
+
+use crate::common::*;
+use kpbev::model_file::{random_model, write_model, Dtype};
+use kpbev_core::{arena_bytes, Config, Detector, Error, Pose, Preset};
+
+/// A tiny kppillarsbev-ms (every kind of layer, 8 channels) on the reduced grid: the
+/// configuration of the committed fixture `tests/fixtures/model-v1.safetensors`.
+pub fn tiny_config() -> Config {
+    let mut cfg = reduced_config(Preset::KpPillarsBevMs);
+    cfg.render_channels = 8;
+    if let Some(p) = cfg.preprocess.as_mut() {
+        p.channels = 8;
+    }
+    cfg.stem_channels = 8;
+    cfg.stage_widths = [8, 8, 8, 8];
+    cfg.fpn_channels = 8;
+    cfg.head_channels = 8;
+    cfg.head_convs = 1;
+    cfg
+}
+
+const FIXTURE_V1: &[u8] = include_bytes!("fixtures/model-v1.safetensors");
+
+#[test]
+fn every_released_version_loads() {
+    let Some(frames) = astyx_frames(0..1) else { return };
+    let caps = caps(1);
+    // Version 1, as released: written by this project's writer at format version 1.
+    let mut det = detector(FIXTURE_V1, &caps);
+    let mut out = out_buf(&caps);
+    det.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, &frames[0]).unwrap();
+    let n = det.detect(0, &Pose::IDENTITY, &mut out).unwrap();
+    assert!(n >= 20, "{n} boxes");
+    // The fixture equals what today's writer makes of the same config and seed, so the
+    // format has not drifted.
+    let again = write_model(&tiny_config(), &random_model(&tiny_config(), 7).unwrap(), Dtype::F16);
+    assert_eq!(again, FIXTURE_V1, "the writer's output for format version 1 changed");
+}
+
+#[test]
+fn unknown_version_is_unsupported() {
+    let text = String::from_utf8_lossy(FIXTURE_V1).into_owned();
+    let at = text.find("\"kpbev.format_version\":\"1\"").expect("version key");
+    let mut m = FIXTURE_V1.to_vec();
+    m[at + "\"kpbev.format_version\":\"".len()] = b'2';
+    assert!(matches!(arena_bytes(&m, &caps(1)), Err(Error::UnsupportedModel { .. })));
+}
+
+#[test]
+fn model_bytes_at_any_alignment() {
+    let caps = caps(1);
+    let need = arena_bytes(FIXTURE_V1, &caps).unwrap();
+    let mut arena = vec![0u8; need];
+    for off in 0..16 {
+        let mut buf = vec![0u8; FIXTURE_V1.len() + off];
+        buf[off..].copy_from_slice(FIXTURE_V1);
+        assert_eq!(arena_bytes(&buf[off..], &caps).unwrap(), need);
+        assert!(Detector::new(&buf[off..], &caps, &mut arena).is_ok(), "offset {off}");
+    }
+}
+
+/// Regenerates the fixture: `KPBEV_WRITE_FIXTURE=1 cargo test model_format` (only when a new
+/// format version is released; old fixtures stay).
+#[test]
+fn write_fixture_on_request() {
+    if std::env::var("KPBEV_WRITE_FIXTURE").is_ok() {
+        let m = write_model(&tiny_config(), &random_model(&tiny_config(), 7).unwrap(), Dtype::F16);
+        std::fs::write(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/model-v1.safetensors"), m).unwrap();
+    }
+}
