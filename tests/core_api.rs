@@ -59,3 +59,53 @@ fn full_size_frame_per_preset() {
         assert!(det.stats().anchors[0] > 0);
     }
 }
+
+/// A backend that replays recorded head maps and checks it is handed real grids.
+struct Replay {
+    cls: Vec<f32>,
+    reg: Vec<f32>,
+    calls: &'static AtomicU64,
+}
+
+impl kpbev_core::Backbone for Replay {
+    fn forward(
+        &mut self,
+        cfg: &kpbev_core::Config,
+        grids: kpbev_core::Grids<'_>,
+        cls: &mut [f32],
+        reg: &mut [f32],
+    ) -> Result<(), kpbev_core::Error> {
+        let kpbev_core::Grids::F32(g) = grids else { return Err(kpbev_core::Error::BackendUnavailable) };
+        for (i, grid) in g.iter().enumerate().take(cfg.num_scales()) {
+            let cells = cfg.grid.width(i) * cfg.grid.height(i);
+            assert_eq!(grid.len(), cfg.render_channels as usize * cells);
+            assert!(grid.iter().any(|&v| v > 0.0), "scale {i} grid is empty");
+        }
+        cls.copy_from_slice(&self.cls);
+        reg.copy_from_slice(&self.reg);
+        self.calls.fetch_add(1, Ordering::Relaxed);
+        Ok(())
+    }
+}
+
+#[test]
+fn a_plugged_in_backbone_replaces_the_cpu_one() {
+    let Some(frames) = astyx_frames(9..10) else { return };
+    let caps = caps(1);
+    let (_, model) = &reduced_models()[5];
+    let mut cpu = detector(model, &caps);
+    let mut out = out_buf(&caps);
+    cpu.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, &frames[0]).unwrap();
+    let n = cpu.detect(0, &Pose::IDENTITY, &mut out).unwrap();
+    assert!(n >= 20);
+    let want = bits(&out[..n]);
+    let (cls, reg) = cpu.head_maps().map(|(c, r)| (c.to_vec(), r.to_vec())).unwrap();
+    let calls: &'static AtomicU64 = Box::leak(Box::new(AtomicU64::new(0)));
+    let backend: &'static mut Replay = Box::leak(Box::new(Replay { cls, reg, calls }));
+    let mut det = detector(model, &caps);
+    det.set_backbone(backend);
+    det.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, &frames[0]).unwrap();
+    let m = det.detect(0, &Pose::IDENTITY, &mut out).unwrap();
+    assert_eq!(bits(&out[..m]), want);
+    assert_eq!(calls.load(Ordering::Relaxed), 1, "the plugged-in backbone was not used");
+}

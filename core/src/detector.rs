@@ -7,6 +7,7 @@ use half::f16;
 
 pub use crate::arena::Capacities;
 use crate::arena::{align_offset, carve_cnn, carve_persistent, carve_points, Carver, Sizes};
+use crate::backbone::Backbone;
 use crate::error::{Capacity, Error, InputFault, ModelFault};
 use crate::frame::aggregate::aggregate;
 use crate::frame::pose::Pose;
@@ -95,6 +96,7 @@ pub struct Detector<'a> {
     stats: FrameStats,
     times: StageTimes,
     clock: Option<&'a dyn Clock>,
+    backbone: Option<&'a mut dyn Backbone>,
     _not_sync: PhantomData<Cell<()>>,
 }
 
@@ -121,6 +123,7 @@ impl<'a> Detector<'a> {
             stats: FrameStats::default(),
             times: StageTimes::default(),
             clock: None,
+            backbone: None,
             _not_sync: PhantomData,
         };
         match precision {
@@ -171,6 +174,17 @@ impl<'a> Detector<'a> {
     /// Sets the clock used for [`Detector::stage_times`].
     pub fn set_clock(&mut self, clock: &'a dyn Clock) {
         self.clock = Some(clock);
+    }
+
+    /// Runs backbone, FPN and heads on `backbone` instead of the CPU from the next `detect` on
+    /// (see [`Backbone`]); the point stages stay on the CPU, in the arena.
+    pub fn set_backbone(&mut self, backbone: &'a mut dyn Backbone) {
+        self.backbone = Some(backbone);
+    }
+
+    /// Back to the built-in CPU backbone.
+    pub fn clear_backbone(&mut self) {
+        self.backbone = None;
     }
 
     /// Forgets every stored sweep; the weights stay. The next `detect` sees an empty frame.
@@ -391,12 +405,19 @@ impl<'a> Detector<'a> {
         let mut cc = Carver::new(&mut *phase);
         let mut cnn = carve_cnn(&mut cc, &sizes)?;
         let g: [&[T]; 4] = [&*grids[0], &*grids[1], &*grids[2], &*grids[3]];
-        backbone(&cfg, &g, &mut wc, &mut cnn.backbone)?;
-        fpn(&cfg, &cnn.backbone.stage_out, &mut wc, &mut cnn.fpn)?;
-        let th = now();
-        times.backbone_ns = th.saturating_sub(tb);
-        let x = cnn.fpn.level.get(cfg.head_stage()).map(|l| &**l).unwrap_or(&[]);
-        heads(&cfg, x, &mut wc, &mut cnn.head)?;
+        let th;
+        if let Some(plugin) = self.backbone.as_deref_mut() {
+            plugin.forward(&cfg, T::grids(g), cnn.head.cls, cnn.head.reg)?;
+            th = now();
+            times.backbone_ns = th.saturating_sub(tb);
+        } else {
+            backbone(&cfg, &g, &mut wc, &mut cnn.backbone)?;
+            fpn(&cfg, &cnn.backbone.stage_out, &mut wc, &mut cnn.fpn)?;
+            th = now();
+            times.backbone_ns = th.saturating_sub(tb);
+            let x = cnn.fpn.level.get(cfg.head_stage()).map(|l| &**l).unwrap_or(&[]);
+            heads(&cfg, x, &mut wc, &mut cnn.head)?;
+        }
         let tn = now();
         times.heads_ns = tn.saturating_sub(th);
         let kept = decode(&cfg, &*cnn.head.cls, &*cnn.head.reg, cnn.decode, out, &mut stats);

@@ -24,6 +24,7 @@
 #![allow(missing_docs)]
 
 pub mod arena;
+pub mod backbone;
 pub mod detector;
 pub mod error;
 pub mod frame;
@@ -36,6 +37,7 @@ pub mod post;
 pub mod render;
 pub mod stats;
 
+pub use backbone::{Backbone, Grids};
 pub use detector::arena_bytes;
 pub use detector::{Capacities, Clock, Detection, Detector, Precision, RadarPoint};
 pub use error::{Capacity, Error, InputFault, ModelFault, Name};

@@ -9,6 +9,8 @@ pub trait Elem: Pod + Default + Send + Sync + 'static {
     fn to_f32(self) -> f32;
     /// Rounds an f32 result for storage (round to nearest even for f16).
     fn from_f32(v: f32) -> Self;
+    /// The grids as a backend sees them.
+    fn grids(g: [&[Self]; 4]) -> crate::backbone::Grids<'_>;
 }
 
 impl Elem for f32 {
@@ -20,6 +22,9 @@ impl Elem for f32 {
     fn from_f32(v: f32) -> Self {
         v
     }
+    fn grids(g: [&[f32]; 4]) -> crate::backbone::Grids<'_> {
+        crate::backbone::Grids::F32(g)
+    }
 }
 
 impl Elem for f16 {
@@ -30,5 +35,8 @@ impl Elem for f16 {
     #[inline(always)]
     fn from_f32(v: f32) -> Self {
         f16::from_f32(v)
+    }
+    fn grids(g: [&[f16]; 4]) -> crate::backbone::Grids<'_> {
+        crate::backbone::Grids::F16(g)
     }
 }

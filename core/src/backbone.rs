@@ -1,0 +1,26 @@
+//! The plug-in point for another backend of the CNN (backbone + FPN + heads), e.g. the wgpu
+//! crate. The CPU stages (aggregation, rendering) always run in the arena; a plugged-in
+//! backbone receives the rendered grids and writes the head maps, which the core decodes.
+//! It gets its weights itself at its own init (`model::weights::pack` gives the folded
+//! weights in execution order), so the trait carries only activations.
+
+use half::f16;
+
+use crate::error::Error;
+use crate::model::config::{Config, MAX_SCALES};
+
+/// The rendered grids, `[render_channels, H_i, W_i]` per scale (empty beyond `scales`), in
+/// the model's storage precision.
+#[derive(Clone, Copy)]
+pub enum Grids<'g> {
+    F32([&'g [f32]; MAX_SCALES]),
+    F16([&'g [f16]; MAX_SCALES]),
+}
+
+/// Backbone + FPN + heads on another device.
+pub trait Backbone: Send {
+    /// Writes the classification logits `cls` (`[num_classes, Hh, Wh]`) and the standardised
+    /// regression `reg` (`[groups · 6, Hh, Wh]`) for `grids`. An error is returned by
+    /// `Detector::detect` unchanged; the sweeps stay stored.
+    fn forward(&mut self, cfg: &Config, grids: Grids<'_>, cls: &mut [f32], reg: &mut [f32]) -> Result<(), Error>;
+}
