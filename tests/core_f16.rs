@@ -37,9 +37,8 @@ fn f16_stays_close_to_f32() {
             }
         }
         eprintln!("{}: f16 vs f32 head maps, max |Δ| / max(1, |ref|) = {worst:.2e}", p.name());
-        // Measured (docs/precision.md): ≤ 8e-4 without multi-scale KPBEV; up to 1.3e-1 for
-        // kppillarsbev-ms, whose coarse-scale KPConvs sum 64 neighbours of large activations.
-        let bound = if matches!(p, Preset::KpbevMs | Preset::KpPillarsBevMs) { 0.2 } else { 2e-3 };
+        // Measured (docs/precision.md): ≤ 8e-4 without multi-scale KPBEV, ≤ 8.5e-3 with it.
+        let bound = if matches!(p, Preset::KpbevMs | Preset::KpPillarsBevMs) { 1e-2 } else { 2e-3 };
         assert!(worst < bound, "{}: f16 deviates by {worst} (bound {bound})", p.name());
     }
 }
