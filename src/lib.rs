@@ -5,8 +5,10 @@
 
 pub mod astyx;
 pub mod demo;
+pub mod eval;
 pub mod model_file;
 pub mod pcd;
+pub mod results;
 pub mod rng;
 
 pub use kpbev_core as core;

@@ -39,6 +39,31 @@ enum Cmd {
         /// Frame range `A..B` (B exclusive), e.g. `320..400`.
         #[arg(long, default_value = "0..1")]
         frames: String,
+        /// Write the boxes as a nuScenes results JSON (sample token = 6-digit frame id).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// nuScenes detection AP (the devkit's metric) of a results file.
+    Eval {
+        /// Ground truth in the results layout (may carry ego_translation and num_pts).
+        #[arg(long, conflicts_with = "astyx")]
+        gt: Option<PathBuf>,
+        /// Astyx HiRes2019 root: ground truth from its labels (Car -> car, within the grid),
+        /// for the frames the predictions name.
+        #[arg(long)]
+        astyx: Option<PathBuf>,
+        /// Predictions (results layout).
+        #[arg(long)]
+        pred: PathBuf,
+        /// Skip the range and empty-box filters.
+        #[arg(long)]
+        no_filter: bool,
+        /// REPORT.json to write.
+        #[arg(long, default_value = "report.json")]
+        out: PathBuf,
+        /// PR-curve PNG to write.
+        #[arg(long)]
+        png: Option<PathBuf>,
     },
 }
 
@@ -148,7 +173,38 @@ fn run(cli: Cli) -> Result<(), String> {
             print!("{}", kpbev::demo::format(&s));
             Ok(())
         }
-        Cmd::Detect { model, astyx: root, frames } => {
+        Cmd::Eval { gt, astyx: root, pred, no_filter, out, png } => {
+            let report = match (gt, root) {
+                (Some(gt), None) => kpbev::eval::eval_files(&gt, &pred, no_filter, &out, png.as_deref())?,
+                (None, Some(root)) => {
+                    let p = kpbev::eval::Submission::load(&pred)?;
+                    p.validate(Some(kpbev::eval::MAX_BOXES_PER_SAMPLE))
+                        .map_err(|e| format!("{}: {e}", pred.display()))?;
+                    let mut gt = kpbev::eval::Submission::default();
+                    for (token, _) in &p.results {
+                        let id: u32 =
+                            token.parse().map_err(|_| format!("sample token {token:?} is not an Astyx frame id"))?;
+                        let one = kpbev::results::astyx_ground_truth(&root, id..id + 1, ASTYX_EXTENT)?;
+                        gt.results.extend(one.results);
+                    }
+                    let cfg = kpbev::eval::EvalConfig {
+                        class_range: None,
+                        drop_empty: false,
+                        ..kpbev::eval::EvalConfig::detection_cvpr_2019(true)
+                    };
+                    let r = kpbev::eval::evaluate_with(&gt, &p, &cfg);
+                    std::fs::write(&out, r.to_json_pretty() + "\n").map_err(|e| format!("{}: {e}", out.display()))?;
+                    if let Some(png) = png {
+                        kpbev::eval::plot::write_png(&r, &png)?;
+                    }
+                    r
+                }
+                _ => return Err("give --gt GT.json or --astyx DIR".into()),
+            };
+            print_report(&report);
+            Ok(())
+        }
+        Cmd::Detect { model, astyx: root, frames, out: results } => {
             let (a, b) = parse_range(&frames)?;
             let bytes = std::fs::read(&model).map_err(|e| format!("{}: {e}", model.display()))?;
             let caps =
@@ -157,6 +213,7 @@ fn run(cli: Cli) -> Result<(), String> {
             let mut arena = vec![0u8; need];
             let mut det = Detector::new(&bytes, &caps, &mut arena).map_err(|e| format!("{}: {e}", model.display()))?;
             let mut out = vec![Detection::default(); caps.max_detections as usize];
+            let mut sub = kpbev::eval::Submission::default();
             for id in a..b {
                 let pts = astyx::read_points(&root, id).map_err(|e| e.to_string())?;
                 det.reset();
@@ -164,6 +221,14 @@ fn run(cli: Cli) -> Result<(), String> {
                     .map_err(|e| format!("frame {id:06}: {e}"))?;
                 let n = det.detect(0, &Pose::IDENTITY, &mut out).map_err(|e| format!("frame {id:06}: {e}"))?;
                 println!("frame {id:06}: {} points, {n} boxes", pts.len());
+                let token = kpbev::results::astyx_token(id);
+                let boxes = out[..n]
+                    .iter()
+                    .map(|d| {
+                        kpbev::results::to_box(&token, d, det.class_name(d.class_id).unwrap_or("car"), &Pose::IDENTITY)
+                    })
+                    .collect();
+                sub.add_boxes(&token, boxes);
                 for d in &out[..n] {
                     println!(
                         "  {:<8} score {:.3}  x {:7.2}  y {:7.2}  yaw {:6.3}  l {:5.2}  w {:5.2}",
@@ -177,8 +242,30 @@ fn run(cli: Cli) -> Result<(), String> {
                     );
                 }
             }
+            if let Some(path) = results {
+                sub.save(&path)?;
+                eprintln!("wrote {}", path.display());
+            }
             Ok(())
         }
+    }
+}
+
+/// The Astyx grid extent `[x_min, x_max, y_min, y_max]` (SPEC 2).
+const ASTYX_EXTENT: [f32; 4] = [0.0, 96.0, -48.0, 48.0];
+
+fn print_report(r: &kpbev::eval::Report) {
+    println!("{:<22} {:>7} {:>7} {:>7} {:>7} {:>7}", "class", "AP0.5", "AP1.0", "AP2.0", "AP4.0", "mAP");
+    for (name, _) in r.classes.iter() {
+        println!(
+            "{:<22} {:>7.4} {:>7.4} {:>7.4} {:>7.4} {:>7.4}",
+            name,
+            r.ap(name, 0.5),
+            r.ap(name, 1.0),
+            r.ap(name, 2.0),
+            r.ap(name, 4.0),
+            r.map(name)
+        );
     }
 }
 

@@ -10,4 +10,6 @@ mod core_determinism;
 mod core_f16;
 mod core_stages;
 mod core_zero_heap;
+mod eval_devkit;
 mod model_format;
+mod properties;

@@ -1,6 +1,7 @@
 //! 2D convolution over `[C, H, W]` maps with folded BatchNorm (bias), optional accumulation
-//! into the output (residual add) and ReLU. This is the reference kernel: a direct conv
-//! written as row-wise multiply-adds so that the compiler vectorises the inner loop.
+//! into the output (residual add) and ReLU. [`conv2d_reference`] is the oracle: a direct conv
+//! written as row-wise multiply-adds. [`conv2d`] dispatches stride-1 convs to the
+//! register-tiled kernel of `conv_tiled.rs`, tested against the oracle.
 
 use crate::model::weights::Packed;
 use crate::num::Elem;
@@ -24,6 +25,22 @@ pub struct ConvShape {
 /// `out (+)= conv(x)` then optional ReLU. `x` is `[c_in, h, w]`, `out` `[c_out, oh, ow]`.
 /// With `accumulate`, the old contents of `out` are added (the residual); otherwise overwritten.
 pub fn conv2d<I: Elem, T: Elem>(
+    x: &[I],
+    s: ConvShape,
+    layer: &Packed<'_, T>,
+    out: &mut [f32],
+    accumulate: bool,
+    relu: bool,
+) {
+    if s.stride == 1 && s.k <= crate::nn::conv_tiled::MAX_K {
+        crate::nn::conv_tiled::conv2d_tiled(x, s, layer, out, accumulate, relu);
+    } else {
+        conv2d_reference(x, s, layer, out, accumulate, relu);
+    }
+}
+
+/// The reference kernel (same contract as [`conv2d`]).
+pub fn conv2d_reference<I: Elem, T: Elem>(
     x: &[I],
     s: ConvShape,
     layer: &Packed<'_, T>,
@@ -156,14 +173,14 @@ mod tests {
             let layer = Packed { w: &wt, bias: &b, kernel_points: &[], c_in, c_out };
             let want = naive(&x, c_in, h, w, &wt, &b, c_out, k, s);
             let mut got = vec![0.0; want.len()];
-            conv2d(&x, ConvShape { h, w, k, stride: s }, &layer, &mut got, false, false);
+            conv2d_reference(&x, ConvShape { h, w, k, stride: s }, &layer, &mut got, false, false);
             for (a, b) in got.iter().zip(want.iter()) {
                 assert!((a - b).abs() < 1e-5, "{a} vs {b} for {c_in} {c_out} {h} {w} {k} {s}");
             }
             // Accumulate + ReLU: out = relu(old + conv).
             let old: Vec<f32> = (0..want.len()).map(|_| rnd()).collect();
             let mut acc = old.clone();
-            conv2d(&x, ConvShape { h, w, k, stride: s }, &layer, &mut acc, true, true);
+            conv2d_reference(&x, ConvShape { h, w, k, stride: s }, &layer, &mut acc, true, true);
             for i in 0..want.len() {
                 assert!((acc[i] - (old[i] + want[i]).max(0.0)).abs() < 1e-5);
             }

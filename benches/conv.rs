@@ -1,0 +1,55 @@
+//! The dense conv kernels on the shapes of real layers (Astyx grid, compact and paper
+//! backbones): the reference kernel and the tiled one, with GFLOP/s printed per shape.
+//! Run: `cargo bench --bench conv`.
+
+use std::hint::black_box;
+use std::time::Instant;
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use kpbev_core::model::weights::Packed;
+use kpbev_core::nn::conv::{conv2d, conv2d_reference, out_size, ConvShape};
+
+fn bench(c: &mut Criterion) {
+    // (name, c_in, c_out, h, w, k, stride)
+    let shapes = [
+        ("stem0 64->32 192x192 3x3", 64, 32, 192, 192, 3, 1),
+        ("stage0 32->32 96x96 3x3", 32, 32, 96, 96, 3, 1),
+        ("stage1 48->48 48x48 3x3", 48, 48, 48, 48, 3, 1),
+        ("head 64->64 48x48 3x3", 64, 64, 48, 48, 3, 1),
+        ("down 96->48 96x96 3x3 s2", 96, 48, 96, 96, 3, 2),
+        ("lateral 96->64 24x24 1x1", 96, 64, 24, 24, 1, 1),
+    ];
+    let mut g = c.benchmark_group("conv");
+    g.sample_size(10);
+    for (name, c_in, c_out, h, w, k, stride) in shapes {
+        let x: Vec<f32> = (0..c_in * h * w).map(|i| ((i * 7919) % 1000) as f32 / 1000.0 - 0.5).collect();
+        let wt: Vec<f32> = (0..c_out * c_in * k * k).map(|i| ((i * 104729) % 1000) as f32 / 5000.0 - 0.1).collect();
+        let b = vec![0.1f32; c_out];
+        let layer = Packed { w: &wt, bias: &b, kernel_points: &[], c_in, c_out };
+        let s = ConvShape { h, w, k, stride };
+        let (oh, ow) = (out_size(h, k, stride), out_size(w, k, stride));
+        let mut out = vec![0.0f32; c_out * oh * ow];
+        let flops = 2.0 * (c_out * c_in * k * k * oh * ow) as f64;
+        for (kernel, reference) in [("reference", true), ("dispatch", false)] {
+            let run = |out: &mut [f32]| {
+                if reference {
+                    conv2d_reference(black_box(&x), s, &layer, out, false, true)
+                } else {
+                    conv2d(black_box(&x), s, &layer, out, false, true)
+                }
+            };
+            let t = Instant::now();
+            let reps = 5;
+            for _ in 0..reps {
+                run(&mut out);
+            }
+            let secs = t.elapsed().as_secs_f64() / reps as f64;
+            eprintln!("{name} [{kernel}]: {:.2} ms, {:.2} GFLOP/s", secs * 1e3, flops / secs / 1e9);
+            g.bench_function(format!("{name}/{kernel}"), |bch| bch.iter(|| run(&mut out)));
+        }
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

@@ -1,0 +1,187 @@
+//! The devkit's `filter_eval_boxes`, applied to ground truth and predictions alike.
+//!
+//! Per sample, in this order:
+//! 1. keep boxes with `ego_dist < class_range[detection_name]` (strict; `ego_dist` is the xy norm
+//!    of `ego_translation`, so a box without one has distance 0 and is kept);
+//! 2. drop boxes with `num_pts == 0` (a box without `num_pts` holds -1 and is kept, so in
+//!    practice only ground truth is affected);
+//! 3. the devkit then drops bicycle / motorcycle boxes whose centre lies inside a
+//!    `static_object.bicycle_rack` annotation. **Not applicable here**: those annotations come
+//!    from the dataset's `sample_annotation` table and are not part of the submission layout
+//!    that GT files use, and the GT files this evaluator reads carry no static-object boxes.
+//!    A nuScenes-dataroot evaluation that wants the step has to drop those GT boxes before
+//!    handing them over.
+//!
+//! Sample tokens are all kept (a sample may end up with no boxes), as in the devkit.
+
+use super::boxes::{DetectionBox, Submission};
+
+/// `class_range` of the devkit's `detection_cvpr_2019` configuration (metres).
+pub const CLASS_RANGE_CVPR_2019: [(&str, f64); 10] = [
+    ("car", 50.0),
+    ("truck", 50.0),
+    ("bus", 50.0),
+    ("trailer", 50.0),
+    ("construction_vehicle", 50.0),
+    ("pedestrian", 40.0),
+    ("motorcycle", 40.0),
+    ("bicycle", 40.0),
+    ("traffic_cone", 30.0),
+    ("barrier", 30.0),
+];
+
+/// The detection_cvpr_2019 range of a class (`None` for a name outside the ten).
+pub fn class_range_cvpr_2019(name: &str) -> Option<f64> {
+    CLASS_RANGE_CVPR_2019.iter().find(|(n, _)| *n == name).map(|&(_, r)| r)
+}
+
+/// Which count the empty-box filter reads.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PointCount {
+    /// `num_pts` (lidar + radar points: the official evaluation).
+    NumPts,
+    /// `num_radar_pts` in place of `num_pts` (the radar-only variant of nuScenes-devkit issue
+    /// #1114); a box without `num_radar_pts` falls back to `num_pts`.
+    NumRadarPts,
+}
+
+/// Which filters to apply.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Filter {
+    /// Per-class range; `None` disables the range step. A class not in the list is not
+    /// range-filtered (the devkit would fail on it with a `KeyError`).
+    pub class_range: Option<Vec<(String, f64)>>,
+    /// Whether to drop boxes with zero points (step 2).
+    pub drop_empty: bool,
+    /// The count step 2 reads.
+    pub points: PointCount,
+}
+
+impl Filter {
+    /// The devkit's filter with the detection_cvpr_2019 ranges.
+    pub fn cvpr_2019(points: PointCount) -> Self {
+        Filter {
+            class_range: Some(CLASS_RANGE_CVPR_2019.iter().map(|&(n, r)| (n.to_string(), r)).collect()),
+            drop_empty: true,
+            points,
+        }
+    }
+
+    /// No filtering at all (`--no-filter`).
+    pub fn none() -> Self {
+        Filter { class_range: None, drop_empty: false, points: PointCount::NumPts }
+    }
+
+    fn range_of(&self, name: &str) -> Option<f64> {
+        self.class_range.as_ref()?.iter().find(|(n, _)| n == name).map(|&(_, r)| r)
+    }
+
+    /// Whether a box survives the filter.
+    pub fn keeps(&self, b: &DetectionBox) -> bool {
+        if let Some(range) = self.range_of(&b.detection_name) {
+            // Kept only when `ego_dist < range` holds, so a NaN distance is dropped, as in Python.
+            let inside = b.ego_dist() < range;
+            if !inside {
+                return false;
+            }
+        }
+        if self.drop_empty {
+            let n = match self.points {
+                PointCount::NumPts => b.num_pts,
+                PointCount::NumRadarPts => b.num_radar_pts.or(b.num_pts),
+            };
+            if n.unwrap_or(-1) == 0 {
+                return false;
+            }
+        }
+        true
+    }
+
+    /// `filter_eval_boxes`: the submission with only the boxes that survive, in order.
+    pub fn apply(&self, s: &Submission) -> Submission {
+        Submission {
+            meta: s.meta.clone(),
+            results: s
+                .results
+                .iter()
+                .map(|(t, boxes)| (t.clone(), boxes.iter().filter(|b| self.keeps(b)).cloned().collect()))
+                .collect(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn gt(name: &str, ego: [f64; 3], num_pts: Option<i64>, radar: Option<i64>) -> DetectionBox {
+        let mut b = DetectionBox::new("s", ego, name, -1.0);
+        b.ego_translation = Some(ego);
+        b.num_pts = num_pts;
+        b.num_radar_pts = radar;
+        b
+    }
+
+    #[test]
+    fn ranges_are_the_cvpr_2019_ones() {
+        assert_eq!(class_range_cvpr_2019("car"), Some(50.0));
+        assert_eq!(class_range_cvpr_2019("construction_vehicle"), Some(50.0));
+        assert_eq!(class_range_cvpr_2019("bicycle"), Some(40.0));
+        assert_eq!(class_range_cvpr_2019("pedestrian"), Some(40.0));
+        assert_eq!(class_range_cvpr_2019("barrier"), Some(30.0));
+        assert_eq!(class_range_cvpr_2019("traffic_cone"), Some(30.0));
+        assert_eq!(class_range_cvpr_2019("lorry"), None);
+    }
+
+    #[test]
+    fn range_is_strict_on_the_xy_norm() {
+        let f = Filter::cvpr_2019(PointCount::NumPts);
+        assert!(f.keeps(&gt("car", [49.999999, 0.0, 0.0], Some(5), None)));
+        assert!(!f.keeps(&gt("car", [50.0, 0.0, 0.0], Some(5), None)));
+        assert!(!f.keeps(&gt("car", [30.0, 40.0, 0.0], Some(5), None)), "3-4-5: exactly 50");
+        assert!(!f.keeps(&gt("car", [50.000001, 0.0, 0.0], Some(5), None)));
+        // z does not count.
+        assert!(f.keeps(&gt("car", [0.0, 49.0, 100.0], Some(5), None)));
+        assert!(!f.keeps(&gt("pedestrian", [0.0, 40.0, 0.0], Some(5), None)));
+        assert!(f.keeps(&gt("pedestrian", [0.0, 39.5, 0.0], Some(5), None)));
+        assert!(!f.keeps(&gt("barrier", [-30.0, 0.0, 0.0], Some(5), None)));
+        // No ego_translation: distance 0.
+        assert!(f.keeps(&DetectionBox::new("s", [1e6, 0.0, 0.0], "car", 0.5)));
+        // Unknown class: not range-filtered.
+        assert!(f.keeps(&gt("lorry", [1e3, 0.0, 0.0], Some(5), None)));
+    }
+
+    #[test]
+    fn empty_boxes_dropped_only_at_zero() {
+        let f = Filter::cvpr_2019(PointCount::NumPts);
+        assert!(!f.keeps(&gt("car", [1.0, 0.0, 0.0], Some(0), Some(0))));
+        assert!(f.keeps(&gt("car", [1.0, 0.0, 0.0], Some(1), Some(0))));
+        assert!(f.keeps(&gt("car", [1.0, 0.0, 0.0], None, None)), "-1: kept");
+        assert!(f.keeps(&gt("car", [1.0, 0.0, 0.0], Some(-1), None)));
+        let r = Filter::cvpr_2019(PointCount::NumRadarPts);
+        assert!(!r.keeps(&gt("car", [1.0, 0.0, 0.0], Some(7), Some(0))), "lidar only: dropped");
+        assert!(r.keeps(&gt("car", [1.0, 0.0, 0.0], Some(7), Some(2))));
+        assert!(!r.keeps(&gt("car", [1.0, 0.0, 0.0], Some(0), None)), "falls back to num_pts");
+        let n = Filter::none();
+        assert!(n.keeps(&gt("car", [1e3, 0.0, 0.0], Some(0), Some(0))));
+    }
+
+    #[test]
+    fn apply_keeps_samples_and_order() {
+        let mut s = Submission::default();
+        s.add_boxes("a", vec![gt("car", [60.0, 0.0, 0.0], Some(1), None)]);
+        s.add_boxes(
+            "b",
+            vec![
+                gt("car", [1.0, 0.0, 0.0], Some(1), None),
+                gt("car", [2.0, 0.0, 0.0], Some(0), None),
+                gt("truck", [3.0, 0.0, 0.0], Some(2), None),
+            ],
+        );
+        let f = Filter::cvpr_2019(PointCount::NumPts).apply(&s);
+        assert_eq!(f.results.len(), 2);
+        assert!(f.results[0].1.is_empty());
+        let xs: Vec<f64> = f.results[1].1.iter().map(|b| b.ego_translation.unwrap()[0]).collect();
+        assert_eq!(xs, [1.0, 3.0]);
+    }
+}

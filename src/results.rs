@@ -1,0 +1,82 @@
+//! Detections as nuScenes results boxes (`kpbev::eval::DetectionBox`), and Astyx labels as
+//! ground truth in the same layout, so one evaluator serves both datasets.
+
+use std::path::Path;
+
+use kpbev_core::{Detection, Pose};
+
+use crate::astyx;
+use crate::eval::{DetectionBox, Submission};
+
+/// Height (m) written for a class, since boxes carry no height (docs/conventions.md).
+pub fn class_height(name: &str) -> f64 {
+    match name {
+        "car" => 1.6,
+        "truck" => 3.0,
+        "bus" => 3.4,
+        "trailer" => 3.5,
+        "construction_vehicle" => 3.2,
+        "pedestrian" => 1.75,
+        "bicycle" | "motorcycle" => 1.4,
+        _ => 1.0,
+    }
+}
+
+/// A unit quaternion `[w, x, y, z]` for a rotation by `yaw` about z.
+pub fn yaw_quat(yaw: f64) -> [f64; 4] {
+    [(yaw / 2.0).cos(), 0.0, 0.0, (yaw / 2.0).sin()]
+}
+
+/// One detection (ego frame) as a results box, moved to the world frame by `ego_to_world`
+/// (identity for Astyx, whose "world" is the radar frame). z = h/2, velocity (0, 0).
+pub fn to_box(token: &str, d: &Detection, class: &str, ego_to_world: &Pose) -> DetectionBox {
+    let h = class_height(class);
+    let m = ego_to_world.matrix();
+    let t = m.apply([d.x as f64, d.y as f64, h / 2.0]);
+    let q = ego_to_world.rotation;
+    let y = yaw_quat(d.yaw as f64);
+    // q ⊗ y (Hamilton product): the box's heading in the world frame.
+    let rot = [
+        q[0] * y[0] - q[1] * y[1] - q[2] * y[2] - q[3] * y[3],
+        q[0] * y[1] + q[1] * y[0] + q[2] * y[3] - q[3] * y[2],
+        q[0] * y[2] - q[1] * y[3] + q[2] * y[0] + q[3] * y[1],
+        q[0] * y[3] + q[1] * y[2] - q[2] * y[1] + q[3] * y[0],
+    ];
+    let mut b = DetectionBox::new(token, t, class, d.score as f64);
+    b.size = [d.width as f64, d.length as f64, h];
+    b.rotation = rot;
+    b
+}
+
+/// The Astyx sample token of a frame: its 6-digit id.
+pub fn astyx_token(id: u32) -> String {
+    format!("{id:06}")
+}
+
+/// Astyx labels of `frames` as ground truth: `Car` → `car`, only boxes whose centre lies in
+/// `[x_min, x_max) × [y_min, y_max)` (the model's grid). Other classes are left out (the
+/// Astyx benchmark of this project is car AP). Every frame gets an entry, empty or not.
+pub fn astyx_ground_truth(root: &Path, frames: std::ops::Range<u32>, extent: [f32; 4]) -> Result<Submission, String> {
+    let mut gt = Submission::default();
+    for id in frames {
+        let objs = astyx::read_objects(root, id).map_err(|e| e.to_string())?;
+        let token = astyx_token(id);
+        let boxes = objs
+            .iter()
+            .filter(|o| o.class == "Car")
+            .filter(|o| {
+                let (x, y) = (o.center[0] as f32, o.center[1] as f32);
+                x >= extent[0] && x < extent[1] && y >= extent[2] && y < extent[3]
+            })
+            .map(|o| {
+                let mut b = DetectionBox::new(&token, o.center, "car", -1.0);
+                b.size = [o.size[1], o.size[0], o.size[2]];
+                b.rotation = o.rotation;
+                b.ego_translation = Some(o.center);
+                b
+            })
+            .collect();
+        gt.add_boxes(&token, boxes);
+    }
+    Ok(gt)
+}
