@@ -9,7 +9,11 @@ use std::time::Instant;
 use kpbev_core::{arena_bytes, Capacities, Clock, Detection, Detector, GridKind, Pose, Preset, Size, StageTimes};
 
 use crate::astyx;
+use crate::canvas::encode_png;
+use crate::eval::{evaluate_with, EvalConfig, Submission};
 use crate::model_file::{new_random_model, preset_config, Dtype};
+use crate::render::{render, DrawBox, Scene};
+use crate::results::{astyx_ground_truth, astyx_token, to_box};
 
 /// Astyx validation frames (the split of `models/README.md`).
 pub const VAL_FRAMES: std::ops::Range<u32> = 320..400;
@@ -34,6 +38,10 @@ pub struct Summary {
     pub stage_p50_ms: Vec<(&'static str, f64)>,
     pub arena_bytes: usize,
     pub detections: Vec<(u32, Vec<Detection>)>,
+    /// Car AP at 0.5 / 1 / 2 / 4 m and mAP on these frames (Astyx labels, within the grid).
+    pub car_ap: [f64; 5],
+    /// The rendered BEV picture of the first frame.
+    pub png: Option<PathBuf>,
 }
 
 fn percentile(v: &mut [f64], p: f64) -> f64 {
@@ -57,8 +65,14 @@ pub fn demo_model(models_dir: &Path) -> Result<(String, Vec<u8>, bool), String> 
     Ok(("kpbev-ms (compact) with RANDOM weights".into(), bytes, true))
 }
 
-/// Runs the demo over `frames` of the Astyx dataset at `root`.
-pub fn run(root: &Path, models_dir: &Path, frames: std::ops::Range<u32>) -> Result<Summary, String> {
+/// Runs the demo over `frames` of the Astyx dataset at `root`; writes the BEV picture of
+/// the first frame into `out_dir` when given.
+pub fn run(
+    root: &Path,
+    models_dir: &Path,
+    frames: std::ops::Range<u32>,
+    out_dir: Option<&Path>,
+) -> Result<Summary, String> {
     let (name, model, random) = demo_model(models_dir)?;
     let caps = Capacities { max_sensors: 1, sweeps_per_sensor: 1, max_points_per_sweep: 16_384, max_detections: 500 };
     let need = arena_bytes(&model, &caps).map_err(|e| format!("{name}: {e}"))?;
@@ -95,6 +109,28 @@ pub fn run(root: &Path, models_dir: &Path, frames: std::ops::Range<u32>) -> Resu
         ("heads", med(&|t| t.heads_ns)),
         ("decode+nms", med(&|t| t.nms_ns)),
     ];
+    let extent = {
+        let g = det.config().grid;
+        [g.x_min, g.x_max, g.y_min, g.y_max]
+    };
+    let grid = det.config().grid;
+    let ids: Vec<u32> = detections.iter().map(|(id, _)| *id).collect();
+    let car_ap = car_ap(root, &ids, &detections, extent)?;
+    let png = match (detections.first(), out_dir) {
+        (Some((id, dets)), Some(dir)) => {
+            std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+            let pts = astyx::read_points(root, *id).map_err(|e| e.to_string())?;
+            let gt = astyx_draw_boxes(root, *id)?;
+            let preds: Vec<(DrawBox, f32)> = dets.iter().take(40).map(|d| (DrawBox::from(d), d.score)).collect();
+            let scene =
+                Scene { grid, points: &pts, ground_truth: &gt, predictions: &preds, anchor_scales: 0, scale: 8.0 };
+            let path = dir.join(format!("bev-{id:06}.png"));
+            let bytes = encode_png(&render(&scene))?;
+            std::fs::write(&path, bytes).map_err(|e| format!("{}: {e}", path.display()))?;
+            Some(path)
+        }
+        _ => None,
+    };
     let p50_ms = percentile(&mut totals, 0.5);
     let p99_ms = percentile(&mut totals, 0.99);
     let max_ms = totals.iter().copied().fold(0.0, f64::max);
@@ -109,7 +145,58 @@ pub fn run(root: &Path, models_dir: &Path, frames: std::ops::Range<u32>) -> Resu
         stage_p50_ms,
         arena_bytes: need,
         detections,
+        car_ap,
+        png,
     })
+}
+
+/// Car AP of `detections` against the Astyx labels of the same frames.
+fn car_ap(
+    root: &Path,
+    ids: &[u32],
+    detections: &[(u32, Vec<Detection>)],
+    extent: [f32; 4],
+) -> Result<[f64; 5], String> {
+    let mut gt = Submission::default();
+    let mut pred = Submission::default();
+    for (&id, (_, dets)) in ids.iter().zip(detections) {
+        let one = astyx_ground_truth(root, id..id + 1, extent)?;
+        gt.results.extend(one.results);
+        let token = astyx_token(id);
+        pred.add_boxes(&token, dets.iter().map(|d| to_box(&token, d, "car", &Pose::IDENTITY)).collect());
+    }
+    let cfg = EvalConfig { class_range: None, drop_empty: false, ..EvalConfig::detection_cvpr_2019(true) };
+    let r = evaluate_with(&gt, &pred, &cfg);
+    Ok([r.ap("car", 0.5), r.ap("car", 1.0), r.ap("car", 2.0), r.ap("car", 4.0), r.map("car")])
+}
+
+/// The labelled objects of an Astyx frame, as boxes to draw.
+pub fn astyx_draw_boxes(root: &Path, id: u32) -> Result<Vec<DrawBox>, String> {
+    Ok(astyx::read_objects(root, id)
+        .map_err(|e| e.to_string())?
+        .iter()
+        .map(|o| DrawBox {
+            x: o.center[0] as f32,
+            y: o.center[1] as f32,
+            yaw: o.yaw as f32,
+            length: o.size[0] as f32,
+            width: o.size[1] as f32,
+        })
+        .collect())
+}
+
+/// Runs `model` on one Astyx frame: its grid and its boxes with scores.
+pub fn predict_frame(
+    model: &[u8],
+    pts: &[kpbev_core::RadarPoint],
+) -> Result<(kpbev_core::model::config::Grid, Vec<(DrawBox, f32)>), String> {
+    let caps = Capacities { max_sensors: 1, sweeps_per_sensor: 1, max_points_per_sweep: 16_384, max_detections: 500 };
+    let mut arena = vec![0u8; arena_bytes(model, &caps).map_err(|e| e.to_string())?];
+    let mut det = Detector::new(model, &caps, &mut arena).map_err(|e| e.to_string())?;
+    det.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, pts).map_err(|e| e.to_string())?;
+    let mut out = vec![Detection::default(); 500];
+    let n = det.detect(0, &Pose::IDENTITY, &mut out).map_err(|e| e.to_string())?;
+    Ok((det.config().grid, out[..n].iter().map(|d| (DrawBox::from(d), d.score)).collect()))
 }
 
 /// The summary as the table `kpbev demo` prints.
@@ -122,10 +209,18 @@ pub fn format(s: &Summary) -> String {
     t.push_str(&format!("model        {}\n", s.model));
     t.push_str(&format!("frames       {} (Astyx HiRes2019 val 000320-000399)\n", s.frames));
     t.push_str(&format!("boxes        {} ({:.1} per frame)\n", s.boxes, s.boxes as f64 / s.frames.max(1) as f64));
+    let a = s.car_ap;
+    t.push_str(&format!(
+        "car AP       0.5 m {:.4}  1 m {:.4}  2 m {:.4}  4 m {:.4}  mAP {:.4}\n",
+        a[0], a[1], a[2], a[3], a[4]
+    ));
     t.push_str(&format!("arena        {} bytes ({:.1} MiB)\n", s.arena_bytes, s.arena_bytes as f64 / 1048576.0));
     t.push_str(&format!("latency ms   p50 {:.2}  p99 {:.2}  max {:.2}  (one thread)\n", s.p50_ms, s.p99_ms, s.max_ms));
     for (name, ms) in &s.stage_p50_ms {
         t.push_str(&format!("  {name:<14} p50 {ms:.3} ms\n"));
+    }
+    if let Some(p) = &s.png {
+        t.push_str(&format!("picture      {}\n", p.display()));
     }
     t
 }

@@ -4,10 +4,12 @@
 //! and demos), reading datasets (Astyx HiRes2019), and the `kpbev` command line.
 
 pub mod astyx;
+pub mod canvas;
 pub mod demo;
 pub mod eval;
 pub mod model_file;
 pub mod pcd;
+pub mod render;
 pub mod results;
 pub mod rng;
 

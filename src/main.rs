@@ -27,6 +27,9 @@ enum Cmd {
         /// Astyx HiRes2019 root (default: ../shared/datasets/astyx-hires2019).
         #[arg(long)]
         astyx: Option<PathBuf>,
+        /// Where the BEV picture goes.
+        #[arg(long, default_value = "demo-out")]
+        out_dir: PathBuf,
     },
     /// Run a model over dataset frames and print the boxes.
     Detect {
@@ -42,6 +45,21 @@ enum Cmd {
         /// Write the boxes as a nuScenes results JSON (sample token = 6-digit frame id).
         #[arg(long)]
         out: Option<PathBuf>,
+    },
+    /// A bird's-eye-view PNG of one Astyx frame: points, labels, and a model's boxes.
+    Render {
+        #[arg(long)]
+        astyx: PathBuf,
+        #[arg(long)]
+        frame: u32,
+        /// Draw this model's predictions (dashed, with scores).
+        #[arg(long)]
+        model: Option<PathBuf>,
+        /// Also draw the anchors (non-empty cell centres) of this many scales.
+        #[arg(long, default_value_t = 0)]
+        anchors: usize,
+        #[arg(long, default_value = "bev.png")]
+        out: PathBuf,
     },
     /// nuScenes detection AP (the devkit's metric) of a results file.
     Eval {
@@ -165,12 +183,35 @@ fn run(cli: Cli) -> Result<(), String> {
             println!("arena bytes for {sensors} sensors x {sweeps} sweeps x {points} points, 500 detections: {need}");
             Ok(())
         }
-        Cmd::Demo { astyx: root } => {
+        Cmd::Demo { astyx: root, out_dir } => {
             let root = root.or_else(astyx::default_root).ok_or(
                 "the Astyx dataset is absent: pass --astyx DIR (see ../shared/datasets/README.md)".to_string(),
             )?;
-            let s = kpbev::demo::run(&root, &kpbev::demo::models_dir(), kpbev::demo::VAL_FRAMES)?;
+            let s = kpbev::demo::run(&root, &kpbev::demo::models_dir(), kpbev::demo::VAL_FRAMES, Some(&out_dir))?;
             print!("{}", kpbev::demo::format(&s));
+            Ok(())
+        }
+        Cmd::Render { astyx: root, frame, model, anchors, out } => {
+            let pts = astyx::read_points(&root, frame).map_err(|e| e.to_string())?;
+            let gt = kpbev::demo::astyx_draw_boxes(&root, frame)?;
+            let (grid, preds) = match model {
+                Some(m) => {
+                    let bytes = std::fs::read(&m).map_err(|e| format!("{}: {e}", m.display()))?;
+                    kpbev::demo::predict_frame(&bytes, &pts)?
+                }
+                None => (kpbev_core::Config::preset(Preset::KpbevMs, GridKind::Astyx, Size::Paper).grid, Vec::new()),
+            };
+            let scene = kpbev::render::Scene {
+                grid,
+                points: &pts,
+                ground_truth: &gt,
+                predictions: &preds,
+                anchor_scales: anchors,
+                scale: 8.0,
+            };
+            let png = kpbev::canvas::encode_png(&kpbev::render::render(&scene))?;
+            std::fs::write(&out, png).map_err(|e| format!("{}: {e}", out.display()))?;
+            eprintln!("wrote {}", out.display());
             Ok(())
         }
         Cmd::Eval { gt, astyx: root, pred, no_filter, out, png } => {
