@@ -73,25 +73,32 @@ pub fn parse_points(text: &str) -> Result<Vec<RadarPoint>, String> {
 pub fn read_objects(root: &Path, id: u32) -> Result<Vec<Object>, ReadError> {
     let path = root.join("groundtruth_obj3d").join(format!("{id:06}.json"));
     let text = std::fs::read_to_string(&path).map_err(|e| err(&path, e.to_string()))?;
-    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| err(&path, e.to_string()))?;
-    let objs = v.get("objects").and_then(|o| o.as_array()).ok_or_else(|| err(&path, "no objects[]"))?;
-    let num3 = |o: &serde_json::Value, k: &str| -> Result<[f64; 3], ReadError> {
-        let a = o.get(k).and_then(|a| a.as_array()).ok_or_else(|| err(&path, format!("object without {k}")))?;
+    parse_objects(&text).map_err(|r| err(&path, r))
+}
+
+/// Parses the text of a ground-truth JSON file (`objects[]` with `classname`, `center3d`,
+/// `dimension3d` = [length, width, height], `orientation_quat` = [w, x, y, z]).
+pub fn parse_objects(text: &str) -> Result<Vec<Object>, String> {
+    let v: serde_json::Value = serde_json::from_str(text).map_err(|e| e.to_string())?;
+    let objs = v.get("objects").and_then(|o| o.as_array()).ok_or("no objects[]")?;
+    let nums = |o: &serde_json::Value, k: &str, n: usize| -> Result<Vec<f64>, String> {
+        let a = o.get(k).and_then(|a| a.as_array()).ok_or_else(|| format!("object without {k}"))?;
         let f: Vec<f64> = a.iter().filter_map(|x| x.as_f64()).collect();
-        f.try_into().map_err(|_| err(&path, format!("{k} is not 3 numbers")))
+        if f.len() != n || a.len() != n {
+            return Err(format!("{k} is not {n} numbers"));
+        }
+        Ok(f)
     };
     let mut out = Vec::new();
     for o in objs {
         let class = o.get("classname").and_then(|c| c.as_str()).unwrap_or("").to_string();
-        let q: Vec<f64> = o
-            .get("orientation_quat")
-            .and_then(|a| a.as_array())
-            .map(|a| a.iter().filter_map(|x| x.as_f64()).collect())
-            .unwrap_or_default();
-        let rotation: [f64; 4] = q.try_into().map_err(|_| err(&path, "orientation_quat is not 4 numbers"))?;
+        let q = nums(o, "orientation_quat", 4)?;
+        let c = nums(o, "center3d", 3)?;
+        let d = nums(o, "dimension3d", 3)?;
+        let rotation = [q[0], q[1], q[2], q[3]];
         let [w, x, y, z] = rotation;
         let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
-        out.push(Object { class, center: num3(o, "center3d")?, size: num3(o, "dimension3d")?, yaw, rotation });
+        out.push(Object { class, center: [c[0], c[1], c[2]], size: [d[0], d[1], d[2]], yaw, rotation });
     }
     Ok(out)
 }

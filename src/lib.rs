@@ -7,10 +7,14 @@ pub mod astyx;
 pub mod canvas;
 pub mod demo;
 pub mod eval;
+pub mod fuzz_input;
 pub mod model_file;
+pub mod nuscenes;
+pub mod nuscenes_run;
 pub mod pcd;
 pub mod render;
 pub mod results;
 pub mod rng;
+pub mod sim;
 
 pub use kpbev_core as core;

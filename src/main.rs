@@ -37,8 +37,17 @@ enum Cmd {
         #[arg(long)]
         model: PathBuf,
         /// Astyx HiRes2019 root (with radar_6455/).
+        #[arg(long, required_unless_present = "dataroot", conflicts_with = "dataroot")]
+        astyx: Option<PathBuf>,
+        /// nuScenes dataset root (with <version>/*.json, samples/, sweeps/).
+        #[arg(long, requires = "version")]
+        dataroot: Option<PathBuf>,
+        /// nuScenes version, e.g. v1.0-mini.
         #[arg(long)]
-        astyx: PathBuf,
+        version: Option<String>,
+        /// nuScenes: keep every radar point (the devkit's disable_filters()).
+        #[arg(long)]
+        no_radar_filters: bool,
         /// Frame range `A..B` (B exclusive), e.g. `320..400`.
         #[arg(long, default_value = "0..1")]
         frames: String,
@@ -70,6 +79,11 @@ enum Cmd {
         /// for the frames the predictions name.
         #[arg(long)]
         astyx: Option<PathBuf>,
+        /// nuScenes dataset root: ground truth of the samples the predictions name.
+        #[arg(long, requires = "version", conflicts_with_all = ["gt", "astyx"])]
+        dataroot: Option<PathBuf>,
+        #[arg(long)]
+        version: Option<String>,
         /// Predictions (results layout).
         #[arg(long)]
         pred: PathBuf,
@@ -82,6 +96,15 @@ enum Cmd {
         /// PR-curve PNG to write.
         #[arg(long)]
         png: Option<PathBuf>,
+    },
+    /// Write a synthetic dataset in the nuScenes v1.0-mini layout (no licence attached).
+    Sim {
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 2)]
+        scenes: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
     },
 }
 
@@ -214,8 +237,36 @@ fn run(cli: Cli) -> Result<(), String> {
             eprintln!("wrote {}", out.display());
             Ok(())
         }
-        Cmd::Eval { gt, astyx: root, pred, no_filter, out, png } => {
+        Cmd::Sim { out, scenes, seed } => {
+            let s = kpbev::sim::simulate_with(&out, &kpbev::sim::SimConfig::new(scenes, seed))?;
+            eprintln!(
+                "wrote {}: {} scenes, {} samples, {} radar files, {} annotations, {} radar points",
+                out.display(),
+                s.scenes,
+                s.samples,
+                s.radar_files,
+                s.annotations,
+                s.radar_points
+            );
+            Ok(())
+        }
+        Cmd::Eval { gt, astyx: root, dataroot, version, pred, no_filter, out, png } => {
             let report = match (gt, root) {
+                (None, None) if dataroot.is_some() => {
+                    let (dataroot, version) = (dataroot.unwrap_or_default(), version.unwrap_or_default());
+                    let nusc = kpbev::nuscenes_run::open(&dataroot, &version)?;
+                    let p = kpbev::eval::Submission::load(&pred)?;
+                    p.validate(Some(kpbev::eval::MAX_BOXES_PER_SAMPLE))
+                        .map_err(|e| format!("{}: {e}", pred.display()))?;
+                    let tokens: Vec<String> = p.results.iter().map(|(t, _)| t.clone()).collect();
+                    let gt = kpbev::nuscenes_run::ground_truth(&nusc, &tokens)?;
+                    let r = kpbev::eval::evaluate(&gt, &p, no_filter);
+                    std::fs::write(&out, r.to_json_pretty() + "\n").map_err(|e| format!("{}: {e}", out.display()))?;
+                    if let Some(png) = png {
+                        kpbev::eval::plot::write_png(&r, &png)?;
+                    }
+                    r
+                }
                 (Some(gt), None) => kpbev::eval::eval_files(&gt, &pred, no_filter, &out, png.as_deref())?,
                 (None, Some(root)) => {
                     let p = kpbev::eval::Submission::load(&pred)?;
@@ -245,7 +296,22 @@ fn run(cli: Cli) -> Result<(), String> {
             print_report(&report);
             Ok(())
         }
-        Cmd::Detect { model, astyx: root, frames, out: results } => {
+        Cmd::Detect {
+            model, astyx: None, dataroot: Some(dataroot), version, no_radar_filters, out: results, ..
+        } => {
+            let bytes = std::fs::read(&model).map_err(|e| format!("{}: {e}", model.display()))?;
+            let nusc = kpbev::nuscenes_run::open(&dataroot, version.as_deref().unwrap_or_default())?;
+            let filters =
+                if no_radar_filters { kpbev::nuscenes::Filters::Disabled } else { kpbev::nuscenes::Filters::Default };
+            let sub = kpbev::nuscenes_run::detect(&bytes, &nusc, filters)?;
+            println!("{} samples, {} boxes", sub.results.len(), sub.num_boxes());
+            let path = results.unwrap_or_else(|| PathBuf::from("pred.json"));
+            sub.save(&path)?;
+            eprintln!("wrote {}", path.display());
+            Ok(())
+        }
+        Cmd::Detect { model, astyx, frames, out: results, .. } => {
+            let root = astyx.ok_or("give --astyx DIR or --dataroot D --version V")?;
             let (a, b) = parse_range(&frames)?;
             let bytes = std::fs::read(&model).map_err(|e| format!("{}: {e}", model.display()))?;
             let caps =

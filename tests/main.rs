@@ -11,5 +11,8 @@ mod core_f16;
 mod core_stages;
 mod core_zero_heap;
 mod eval_devkit;
+mod fuzz_regressions;
 mod model_format;
+mod nuscenes_reader;
 mod properties;
+mod sim;
