@@ -103,12 +103,14 @@ pub fn parse_objects(text: &str) -> Result<Vec<Object>, String> {
     Ok(out)
 }
 
-/// The dataset root under `shared/`, if present: `$KPBEV_DATASETS/astyx-hires2019`, else
-/// `../shared/datasets/astyx-hires2019` from the current directory or the crate.
+/// The dataset root under `shared/`, if present: `$KPBEV_DATASETS/astyx-hires2019` when that
+/// variable is set (and only then), else `../shared/datasets/astyx-hires2019` from the current
+/// directory or the crate.
 pub fn default_root() -> Option<PathBuf> {
     let mut cands = Vec::new();
     if let Ok(d) = std::env::var("KPBEV_DATASETS") {
-        cands.push(PathBuf::from(d).join("astyx-hires2019"));
+        let p = PathBuf::from(d).join("astyx-hires2019");
+        return p.join("radar_6455").is_dir().then_some(p);
     }
     cands.push(PathBuf::from("../shared/datasets/astyx-hires2019"));
     cands.push(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/datasets/astyx-hires2019"));

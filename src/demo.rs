@@ -96,19 +96,6 @@ pub fn run(
         stages.push(t);
         detections.push((id, out[..n].to_vec()));
     }
-    let frames = totals.len();
-    let med = |f: &dyn Fn(&StageTimes) -> u64| {
-        let mut v: Vec<f64> = stages.iter().map(|t| f(t) as f64 / 1e6).collect();
-        percentile(&mut v, 0.5)
-    };
-    let stage_p50_ms = vec![
-        ("aggregation", med(&|t| t.aggregation_ns)),
-        ("preprocessing", med(&|t| t.preprocessing_ns)),
-        ("rendering", med(&|t| t.rendering_ns.iter().sum())),
-        ("backbone+fpn", med(&|t| t.backbone_ns)),
-        ("heads", med(&|t| t.heads_ns)),
-        ("decode+nms", med(&|t| t.nms_ns)),
-    ];
     let extent = {
         let g = det.config().grid;
         [g.x_min, g.x_max, g.y_min, g.y_max]
@@ -131,23 +118,78 @@ pub fn run(
         }
         _ => None,
     };
+    Ok(summarise(name, random, boxes, &stages, need, detections, car_ap, png))
+}
+
+/// Latency percentiles and per-stage medians of a run.
+#[allow(clippy::too_many_arguments)]
+fn summarise(
+    model: String,
+    random_weights: bool,
+    boxes: usize,
+    stages: &[StageTimes],
+    arena_bytes: usize,
+    detections: Vec<(u32, Vec<Detection>)>,
+    car_ap: [f64; 5],
+    png: Option<PathBuf>,
+) -> Summary {
+    let mut totals: Vec<f64> = stages.iter().map(|t| t.total_ns as f64 / 1e6).collect();
+    let frames = totals.len();
+    let med = |f: &dyn Fn(&StageTimes) -> u64| {
+        let mut v: Vec<f64> = stages.iter().map(|t| f(t) as f64 / 1e6).collect();
+        percentile(&mut v, 0.5)
+    };
+    let stage_p50_ms = vec![
+        ("aggregation", med(&|t| t.aggregation_ns)),
+        ("preprocessing", med(&|t| t.preprocessing_ns)),
+        ("rendering", med(&|t| t.rendering_ns.iter().sum())),
+        ("backbone+fpn", med(&|t| t.backbone_ns)),
+        ("heads", med(&|t| t.heads_ns)),
+        ("decode+nms", med(&|t| t.nms_ns)),
+    ];
     let p50_ms = percentile(&mut totals, 0.5);
     let p99_ms = percentile(&mut totals, 0.99);
     let max_ms = totals.iter().copied().fold(0.0, f64::max);
-    Ok(Summary {
-        model: name,
-        random_weights: random,
+    Summary {
+        model,
+        random_weights,
         frames,
         boxes,
         p50_ms,
         p99_ms,
         max_ms,
         stage_p50_ms,
-        arena_bytes: need,
+        arena_bytes,
         detections,
         car_ap,
         png,
-    })
+    }
+}
+
+/// The demo without the Astyx data: a simulated nuScenes-format sequence (`kpbev sim`, one
+/// scene, seed 0) through a nuScenes-grid model, car AP against the simulated ground truth.
+pub fn run_simulated(out_dir: &Path) -> Result<Summary, String> {
+    let data = out_dir.join("sim");
+    crate::sim::simulate(&data, 1, 0)?;
+    let nusc = crate::nuscenes_run::open(&data, "v1.0-mini")?;
+    let shipped = models_dir().join("nuscenes-kpbev-ms.safetensors");
+    let (name, model, random) = if shipped.is_file() {
+        (shipped.display().to_string(), std::fs::read(&shipped).map_err(|e| e.to_string())?, false)
+    } else {
+        let cfg = preset_config(Preset::KpbevMs, GridKind::Nuscenes, Size::Compact);
+        (
+            "kpbev-ms (compact, nuScenes grid) with RANDOM weights".to_string(),
+            new_random_model(&cfg, 1, Dtype::F32).map_err(|e| e.to_string())?,
+            true,
+        )
+    };
+    let filters = crate::nuscenes::Filters::Default;
+    let (pred, times, need) = crate::nuscenes_run::detect_timed(&model, &nusc, filters)?;
+    let tokens: Vec<String> = pred.results.iter().map(|(t, _)| t.clone()).collect();
+    let gt = crate::nuscenes_run::ground_truth(&nusc, &tokens)?;
+    let r = crate::eval::evaluate(&gt, &pred, false);
+    let ap = [r.ap("car", 0.5), r.ap("car", 1.0), r.ap("car", 2.0), r.ap("car", 4.0), r.map("car")];
+    Ok(summarise(format!("{name} on a simulated scene"), random, pred.num_boxes(), &times, need, Vec::new(), ap, None))
 }
 
 /// Car AP of `detections` against the Astyx labels of the same frames.
@@ -207,7 +249,7 @@ pub fn format(s: &Summary) -> String {
         t.push_str("!!! it shows the pipeline, the memory and the latency, not detection quality.\n");
     }
     t.push_str(&format!("model        {}\n", s.model));
-    t.push_str(&format!("frames       {} (Astyx HiRes2019 val 000320-000399)\n", s.frames));
+    t.push_str(&format!("frames       {}\n", s.frames));
     t.push_str(&format!("boxes        {} ({:.1} per frame)\n", s.boxes, s.boxes as f64 / s.frames.max(1) as f64));
     let a = s.car_ap;
     t.push_str(&format!(

@@ -30,6 +30,9 @@ enum Cmd {
         /// Where the BEV picture goes.
         #[arg(long, default_value = "demo-out")]
         out_dir: PathBuf,
+        /// Astyx frames to run (default: the 80 validation frames).
+        #[arg(long, default_value = "320..400")]
+        frames: String,
     },
     /// Run a model over dataset frames and print the boxes.
     Detect {
@@ -206,11 +209,17 @@ fn run(cli: Cli) -> Result<(), String> {
             println!("arena bytes for {sensors} sensors x {sweeps} sweeps x {points} points, 500 detections: {need}");
             Ok(())
         }
-        Cmd::Demo { astyx: root, out_dir } => {
-            let root = root.or_else(astyx::default_root).ok_or(
-                "the Astyx dataset is absent: pass --astyx DIR (see ../shared/datasets/README.md)".to_string(),
-            )?;
-            let s = kpbev::demo::run(&root, &kpbev::demo::models_dir(), kpbev::demo::VAL_FRAMES, Some(&out_dir))?;
+        Cmd::Demo { astyx: root, out_dir, frames } => {
+            let s = match root.or_else(astyx::default_root) {
+                Some(root) => {
+                    let (a, b) = parse_range(&frames)?;
+                    kpbev::demo::run(&root, &kpbev::demo::models_dir(), a..b, Some(&out_dir))?
+                }
+                None => {
+                    eprintln!("the Astyx dataset is absent (../shared/datasets): running on a simulated scene instead");
+                    kpbev::demo::run_simulated(&out_dir)?
+                }
+            };
             print!("{}", kpbev::demo::format(&s));
             Ok(())
         }

@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use kpbev_core::{arena_bytes, Capacities, Detection, Detector};
+use kpbev_core::{arena_bytes, Capacities, Clock, Detection, Detector, StageTimes};
 
 use crate::eval::{DetectionBox, Submission};
 use crate::nuscenes::{Filters, NuScenes, Pushed, SweepOptions};
@@ -19,9 +19,28 @@ pub fn capacities(filters: Filters) -> Capacities {
 
 /// Runs `model` over every keyframe of the dataset; the boxes in the world frame.
 pub fn detect(model: &[u8], nusc: &NuScenes, filters: Filters) -> Result<Submission, String> {
+    detect_timed(model, nusc, filters).map(|(s, _, _)| s)
+}
+
+/// [`detect`], with the stage times of every keyframe and the arena size.
+pub fn detect_timed(
+    model: &[u8],
+    nusc: &NuScenes,
+    filters: Filters,
+) -> Result<(Submission, Vec<StageTimes>, usize), String> {
+    struct Mono(std::time::Instant);
+    impl Clock for Mono {
+        fn now_ns(&self) -> u64 {
+            self.0.elapsed().as_nanos() as u64
+        }
+    }
+    let clock = Mono(std::time::Instant::now());
     let caps = capacities(filters);
-    let mut arena = vec![0u8; arena_bytes(model, &caps).map_err(|e| e.to_string())?];
+    let need = arena_bytes(model, &caps).map_err(|e| e.to_string())?;
+    let mut arena = vec![0u8; need];
     let mut det = Detector::new(model, &caps, &mut arena).map_err(|e| e.to_string())?;
+    det.set_clock(&clock);
+    let mut times = Vec::new();
     let mut out = vec![Detection::default(); caps.max_detections as usize];
     let opts = SweepOptions { filters, ..SweepOptions::default() };
     let mut pushed = Pushed::default();
@@ -39,13 +58,14 @@ pub fn detect(model: &[u8], nusc: &NuScenes, filters: Filters) -> Result<Submiss
                 .map_err(|e| format!("sample {token}, {}: {e}", s.channel))?;
         }
         let n = det.detect(kf.timestamp_us, &kf.ego_to_world, &mut out).map_err(|e| format!("sample {token}: {e}"))?;
+        times.push(*det.stage_times());
         let boxes = out[..n]
             .iter()
             .map(|d| to_box(&token, d, det.class_name(d.class_id).unwrap_or("car"), &kf.ego_to_world))
             .collect();
         sub.add_boxes(&token, boxes);
     }
-    Ok(sub)
+    Ok((sub, times, need))
 }
 
 /// The ground truth of the samples `tokens` in the results layout, with `ego_translation`,

@@ -2,6 +2,7 @@
 //! `../shared/datasets`; tests that need it print why they skip when it is absent.
 
 mod alloc_count;
+mod cli;
 mod common;
 mod core_api;
 mod core_arena;

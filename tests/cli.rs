@@ -1,0 +1,179 @@
+//! Every `kpbev` command, run as a user would, on real data (Astyx frames from
+//! ../shared/datasets; nuScenes-format data from `kpbev sim`).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use crate::common::astyx_root;
+
+fn kpbev(args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_kpbev")).args(args).output().expect("run kpbev");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("kpbev-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+#[test]
+fn model_new_and_info() {
+    let d = scratch("model");
+    let m = d.join("m.safetensors");
+    let (ok, _, err) = kpbev(&[
+        "model",
+        "new",
+        "--preset",
+        "kppillarsbev-ms",
+        "--grid",
+        "astyx",
+        "--compact",
+        "--seed",
+        "3",
+        "--out",
+        s(&m),
+    ]);
+    assert!(ok, "{err}");
+    let (ok, out, err) = kpbev(&["model", "info", s(&m), "--sensors", "1", "--sweeps", "1", "--points", "1000"]);
+    assert!(ok, "{err}");
+    assert!(out.contains("\"preset\":\"kppillarsbev-ms\"") || out.contains("kppillarsbev-ms"), "{out}");
+    assert!(out.contains("render.3.kpconv.kernel_points"), "{out}");
+    let bytes: usize = out
+        .lines()
+        .find(|l| l.starts_with("arena bytes"))
+        .and_then(|l| l.rsplit(' ').next())
+        .and_then(|n| n.parse().ok())
+        .expect("arena line");
+    let model = std::fs::read(&m).unwrap();
+    let caps = kpbev_core::Capacities {
+        max_sensors: 1,
+        sweeps_per_sensor: 1,
+        max_points_per_sweep: 1000,
+        max_detections: 500,
+    };
+    assert_eq!(bytes, kpbev_core::arena_bytes(&model, &caps).unwrap());
+    // Errors name the file and exit non-zero.
+    std::fs::write(d.join("bad.safetensors"), b"not a model").unwrap();
+    let (ok, _, err) = kpbev(&["model", "info", s(&d.join("bad.safetensors"))]);
+    assert!(!ok && err.contains("bad.safetensors"), "{err}");
+    let (ok, _, err) = kpbev(&["model", "new", "--preset", "nope", "--grid", "astyx", "--out", s(&d.join("x"))]);
+    assert!(!ok && err.contains("unknown preset"), "{err}");
+}
+
+#[test]
+fn detect_eval_render_on_astyx() {
+    let Some(root) = astyx_root() else { return };
+    let d = scratch("astyx");
+    let m = d.join("m.safetensors");
+    assert!(
+        kpbev(&[
+            "model",
+            "new",
+            "--preset",
+            "pointpillars-ss",
+            "--grid",
+            "astyx",
+            "--compact",
+            "--seed",
+            "1",
+            "--out",
+            s(&m)
+        ])
+        .0
+    );
+    let pred = d.join("pred.json");
+    let (ok, out, err) =
+        kpbev(&["detect", "--model", s(&m), "--astyx", s(&root), "--frames", "320..323", "--out", s(&pred)]);
+    assert!(ok, "{err}");
+    assert_eq!(out.lines().filter(|l| l.starts_with("frame ")).count(), 3);
+    let sub = kpbev::eval::Submission::load(&pred).unwrap();
+    assert_eq!(sub.results.iter().map(|(t, _)| t.as_str()).collect::<Vec<_>>(), ["000320", "000321", "000322"]);
+    assert!(sub.num_boxes() >= 60);
+    // Against the Astyx labels.
+    let report = d.join("report.json");
+    let png = d.join("pr.png");
+    let (ok, out, err) =
+        kpbev(&["eval", "--astyx", s(&root), "--pred", s(&pred), "--out", s(&report), "--png", s(&png)]);
+    assert!(ok, "{err}");
+    assert!(out.contains("car"), "{out}");
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    for th in ["0.5", "1.0", "2.0", "4.0"] {
+        let ap = r["classes"]["car"]["ap"][th].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&ap));
+    }
+    assert_eq!(&std::fs::read(&png).unwrap()[..8], b"\x89PNG\r\n\x1a\n");
+    // The predictions evaluated against themselves: perfect.
+    let (ok, _, err) = kpbev(&["eval", "--gt", s(&pred), "--pred", s(&pred), "--no-filter", "--out", s(&report)]);
+    assert!(ok, "{err}");
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    // (The devkit's arithmetic gives 1 + 4e-16 here too.)
+    assert!((r["classes"]["car"]["map"].as_f64().unwrap() - 1.0).abs() < 1e-9);
+    // A BEV picture with predictions and anchors.
+    let bev = d.join("bev.png");
+    let (ok, _, err) =
+        kpbev(&["render", "--astyx", s(&root), "--frame", "321", "--model", s(&m), "--anchors", "2", "--out", s(&bev)]);
+    assert!(ok, "{err}");
+    assert!(std::fs::metadata(&bev).unwrap().len() > 1000);
+}
+
+#[test]
+fn sim_detect_eval_on_nuscenes_format() {
+    let d = scratch("sim");
+    let data = d.join("data");
+    let (ok, _, err) = kpbev(&["sim", "--out", s(&data), "--scenes", "1", "--seed", "5"]);
+    assert!(ok, "{err}");
+    assert!(data.join("v1.0-mini/sample.json").is_file());
+    let m = d.join("m.safetensors");
+    assert!(
+        kpbev(&[
+            "model",
+            "new",
+            "--preset",
+            "pointpillars-ss",
+            "--grid",
+            "nuscenes",
+            "--compact",
+            "--seed",
+            "1",
+            "--out",
+            s(&m)
+        ])
+        .0
+    );
+    let pred = d.join("pred.json");
+    let (ok, out, err) =
+        kpbev(&["detect", "--model", s(&m), "--dataroot", s(&data), "--version", "v1.0-mini", "--out", s(&pred)]);
+    assert!(ok, "{err}");
+    assert!(out.contains("samples"), "{out}");
+    let sub = kpbev::eval::Submission::load(&pred).unwrap();
+    assert!(sub.results.len() >= 30 && sub.num_boxes() > 20 * sub.results.len());
+    assert!(sub.results.iter().all(|(_, b)| b.len() <= 500));
+    let report = d.join("report.json");
+    let (ok, out, err) =
+        kpbev(&["eval", "--dataroot", s(&data), "--version", "v1.0-mini", "--pred", s(&pred), "--out", s(&report)]);
+    assert!(ok, "{err}");
+    assert!(out.contains("car"), "{out}");
+}
+
+#[test]
+fn demo_prints_its_summary_and_picture() {
+    let Some(_) = astyx_root() else { return };
+    let d = scratch("demo");
+    let (ok, out, err) = kpbev(&["demo", "--frames", "320..324", "--out-dir", s(&d)]);
+    assert!(ok, "{err}");
+    for key in ["frames       4", "boxes", "car AP", "arena", "latency ms", "picture"] {
+        assert!(out.contains(key), "{key} missing in {out}");
+    }
+    assert!(out.contains("RANDOM") || !Path::new("models/astyx-kpbev-ms.safetensors").exists());
+    assert!(d.join("bev-000320.png").is_file());
+}
