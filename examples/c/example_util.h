@@ -1,0 +1,122 @@
+/*
+ * Helpers shared by the C examples and tests (C99): reading a model file and Astyx HiRes2019
+ * radar frames (radar_6455/NNNNNN.txt: an optional blank line, the header `X Y Z V_r Mag`,
+ * then `x y z v_r mag` per line; z is dropped and Mag is used as the RCS feature).
+ * Everything here is `static inline`, so each program uses what it needs.
+ */
+#ifndef KPBEV_EXAMPLE_UTIL_H
+#define KPBEV_EXAMPLE_UTIL_H
+
+#include <errno.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+
+#include "kpbev.h"
+
+/* Reads a whole file into malloc'ed memory; NULL (and a message) on failure. */
+static inline uint8_t *example_read_file(const char *path, size_t *len) {
+    FILE *f = fopen(path, "rb");
+    uint8_t *buf = NULL;
+    long n;
+    if (f == NULL) {
+        fprintf(stderr, "%s: %s\n", path, strerror(errno));
+        return NULL;
+    }
+    if (fseek(f, 0, SEEK_END) != 0 || (n = ftell(f)) < 0 || fseek(f, 0, SEEK_SET) != 0) {
+        fprintf(stderr, "%s: cannot size the file\n", path);
+        fclose(f);
+        return NULL;
+    }
+    buf = (uint8_t *)malloc(n > 0 ? (size_t)n : 1u);
+    if (buf == NULL || fread(buf, 1, (size_t)n, f) != (size_t)n) {
+        fprintf(stderr, "%s: cannot read %ld bytes\n", path, n);
+        free(buf);
+        fclose(f);
+        return NULL;
+    }
+    fclose(f);
+    *len = (size_t)n;
+    return buf;
+}
+
+/* 1 when `path` is a directory. */
+static inline int example_is_dir(const char *path) {
+    struct stat st;
+    return stat(path, &st) == 0 && S_ISDIR(st.st_mode);
+}
+
+/* The path of Astyx frame `id` in `dir` (radar_6455). */
+static inline void example_astyx_path(char *out, size_t cap, const char *dir, unsigned id) {
+    snprintf(out, cap, "%s/%06u.txt", dir, id);
+}
+
+/* Reads Astyx frame `id` of `dir` into `pts` (room for `cap` points). Returns the number of
+ * points, or -1 (and a message naming the file and the reason). */
+static inline long example_read_astyx(const char *dir, unsigned id, kpbev_radar_point *pts, size_t cap) {
+    char path[4096];
+    char line[512];
+    FILE *f;
+    long n = 0;
+    long lineno = 0;
+    int header = 0;
+    example_astyx_path(path, sizeof path, dir, id);
+    f = fopen(path, "r");
+    if (f == NULL) {
+        fprintf(stderr, "%s: %s\n", path, strerror(errno));
+        return -1;
+    }
+    while (fgets(line, sizeof line, f) != NULL) {
+        double x, y, z, v_r, mag;
+        char *p = line;
+        lineno++;
+        while (*p == ' ' || *p == '\t' || *p == '\r' || *p == '\n') {
+            p++;
+        }
+        if (*p == '\0') {
+            continue;
+        }
+        if (!header) {
+            if (strncmp(p, "X Y Z V_r Mag", 13) != 0) {
+                fprintf(stderr, "%s:%ld: expected the header 'X Y Z V_r Mag'\n", path, lineno);
+                fclose(f);
+                return -1;
+            }
+            header = 1;
+            continue;
+        }
+        if (sscanf(p, "%lf %lf %lf %lf %lf", &x, &y, &z, &v_r, &mag) != 5) {
+            fprintf(stderr, "%s:%ld: expected 5 numbers\n", path, lineno);
+            fclose(f);
+            return -1;
+        }
+        if ((size_t)n >= cap) {
+            fprintf(stderr, "%s: more than %lu points\n", path, (unsigned long)cap);
+            fclose(f);
+            return -1;
+        }
+        (void)z;
+        pts[n].x = (float)x;
+        pts[n].y = (float)y;
+        pts[n].v_r = (float)v_r;
+        pts[n].rcs = (float)mag;
+        n++;
+    }
+    fclose(f);
+    if (!header) {
+        fprintf(stderr, "%s: empty file\n", path);
+        return -1;
+    }
+    return n;
+}
+
+/* The identity pose. */
+static inline kpbev_pose example_identity(void) {
+    kpbev_pose p;
+    memset(&p, 0, sizeof p);
+    p.rotation[0] = 1.0;
+    return p;
+}
+
+#endif /* KPBEV_EXAMPLE_UTIL_H */

@@ -1,0 +1,12 @@
+//! Tests of the C API, called from Rust through the same `extern "C"` functions that C links
+//! (one binary; modules inside). Real data comes from `../shared/datasets`; tests that need it
+//! print why they skip when it is absent.
+
+// Tests are host code: std paths are the natural ones here (the lint guards the library).
+#![allow(clippy::std_instead_of_core)]
+
+mod api;
+mod common;
+mod header;
+mod layout;
+mod status;
