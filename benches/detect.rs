@@ -60,6 +60,9 @@ fn median(mut v: Vec<u64>) -> u64 {
 }
 
 fn report(name: &str, times: &[StageTimes]) {
+    if times.is_empty() {
+        return; // filtered out on the command line
+    }
     let m = |f: &dyn Fn(&StageTimes) -> u64| median(times.iter().map(f).collect()) as f64 / 1e6;
     eprintln!(
         "{name}: median ms: aggregation {:.3}, preprocessing {:.3}, render [{:.3} {:.3} {:.3} {:.3}], backbone+fpn {:.3}, heads {:.3}, decode+nms {:.3}, total {:.3}",

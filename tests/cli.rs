@@ -174,6 +174,7 @@ fn demo_prints_its_summary_and_picture() {
     for key in ["frames       4", "boxes", "car AP", "arena", "latency ms", "picture"] {
         assert!(out.contains(key), "{key} missing in {out}");
     }
-    assert!(out.contains("RANDOM") || !Path::new("models/astyx-kpbev-ms.safetensors").exists());
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/astyx-kpbev-ms.safetensors");
+    assert_eq!(out.contains("RANDOM"), !shipped.exists(), "{out}");
     assert!(d.join("bev-000320.png").is_file());
 }

@@ -13,6 +13,8 @@ mod core_stages;
 mod core_zero_heap;
 mod eval_devkit;
 mod fuzz_regressions;
+mod golden_parity;
+mod hand_cases;
 mod model_format;
 mod nuscenes_reader;
 mod properties;

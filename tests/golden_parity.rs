@@ -1,0 +1,477 @@
+//! Golden parity (issue 3, item 6): the PyTorch reference (`train/kpbev_train/golden.py`) wrote,
+//! for each of the eight presets (compact backbone, reduced Astyx grid, random weights rounded
+//! to f16, one real Astyx frame), the model file and every stage's output to `tests/golden/`.
+//! Here the core runs the same model on the same input, end to end and stage by stage (each
+//! stage fed the reference's input, so that a fault shows in the stage that has it):
+//! f32 max abs error <= 1e-4 * max(1, |ref|), same box count, centres within 1e-3 m, scores
+//! within 1e-4; with the f16 weights (the f16 path) head maps within 1e-2 * max(1, |ref|).
+
+use std::collections::HashMap;
+use std::path::PathBuf;
+
+use kpbev::model_file::{write_model, Dtype, Tensor};
+use kpbev_core::frame::aggregate::aggregate;
+use kpbev_core::frame::sweeps::{SweepStore, META_WORDS, SENSOR_WORDS};
+use kpbev_core::grid::anchors::{build_anchors, Anchors};
+use kpbev_core::grid::hash::{slots_for, CellTable};
+use kpbev_core::grid::neighbors::{IndexBuffers, RadiusIndex};
+use kpbev_core::model::config::STAGES;
+use kpbev_core::model::safetensors::SafeTensors;
+use kpbev_core::model::weights::{pack, weight_sizes, WeightCursor};
+use kpbev_core::nn::backbone::{backbone, dims, BackboneBuffers};
+use kpbev_core::nn::fpn::{fpn, FpnBuffers};
+use kpbev_core::nn::head::{heads, HeadBuffers};
+use kpbev_core::point::kpconv::Rows;
+use kpbev_core::point::preprocess::{preprocess, PreBuffers};
+use kpbev_core::post::decode::{decode, DecodeBuffers};
+use kpbev_core::render::kpbev::{render_kpbev, KpbevBuffers, KpbevLayers};
+use kpbev_core::render::pillars::render_pillars;
+use kpbev_core::{Capacities, Config, Detection, FrameStats, Pose, RadarPoint, Renderer};
+
+use crate::common;
+
+const PRESETS: [&str; 8] = [
+    "pointpillars-ss",
+    "pointpillars-ms",
+    "kppillars-ss",
+    "kppillars-ms",
+    "kpbev-ss",
+    "kpbev-ms",
+    "kppillarsbev-ss",
+    "kppillarsbev-ms",
+];
+
+fn golden_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/golden")
+}
+
+/// A safetensors file read independently of the core's parser: name -> (shape, f32 values),
+/// in file order, plus the metadata.
+struct File {
+    tensors: Vec<(String, Vec<usize>, Vec<f32>)>,
+    meta: serde_json::Map<String, serde_json::Value>,
+}
+
+impl File {
+    fn read(path: &std::path::Path) -> File {
+        let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+        let header: serde_json::Map<String, serde_json::Value> = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+        let base = 8 + n;
+        let mut tensors = Vec::new();
+        let mut meta = serde_json::Map::new();
+        for (k, v) in &header {
+            if k == "__metadata__" {
+                meta = v.as_object().cloned().unwrap_or_default();
+                continue;
+            }
+            let shape: Vec<usize> =
+                v["shape"].as_array().unwrap().iter().map(|d| d.as_u64().unwrap() as usize).collect();
+            let off: Vec<usize> =
+                v["data_offsets"].as_array().unwrap().iter().map(|d| d.as_u64().unwrap() as usize).collect();
+            let raw = &bytes[base + off[0]..base + off[1]];
+            let values: Vec<f32> = match v["dtype"].as_str().unwrap() {
+                "F32" => raw.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect(),
+                "F16" => {
+                    raw.chunks_exact(2).map(|c| half::f16::from_le_bytes(c.try_into().unwrap()).to_f32()).collect()
+                }
+                d => panic!("{k}: dtype {d}"),
+            };
+            tensors.push((k.clone(), shape, values));
+        }
+        // serde_json's map is sorted by name; file order is by offset.
+        tensors.sort_by_key(|(k, _, _)| header[k]["data_offsets"][0].as_u64().unwrap());
+        File { tensors, meta }
+    }
+
+    fn map(&self) -> HashMap<&str, &[f32]> {
+        self.tensors.iter().map(|(k, _, v)| (k.as_str(), v.as_slice())).collect()
+    }
+}
+
+/// Max abs error and max scaled error `|a - r| / max(1, |r|)` of `got` against `want`.
+#[derive(Default, Clone, Copy)]
+struct Err {
+    abs: f64,
+    scaled: f64,
+}
+
+fn compare(got: &[f32], want: &[f32]) -> Err {
+    assert_eq!(got.len(), want.len(), "length");
+    let mut e = Err::default();
+    for (&g, &w) in got.iter().zip(want.iter()) {
+        let d = (g as f64 - w as f64).abs();
+        let d = if d.is_nan() { f64::INFINITY } else { d };
+        e.abs = e.abs.max(d);
+        e.scaled = e.scaled.max(d / (w as f64).abs().max(1.0));
+    }
+    e
+}
+
+struct Report {
+    preset: &'static str,
+    rows: Vec<(String, Err, f64)>,
+    failures: Vec<String>,
+}
+
+impl Report {
+    fn check(&mut self, stage: &str, got: &[f32], want: &[f32], tol: f64) {
+        let e = compare(got, want);
+        if e.scaled > tol {
+            self.failures.push(format!(
+                "{} {stage}: max scaled error {:.3e} > {tol:e} (max abs {:.3e})",
+                self.preset, e.scaled, e.abs
+            ));
+        }
+        self.rows.push((stage.to_string(), e, tol));
+    }
+    fn fail(&mut self, what: String) {
+        self.failures.push(format!("{} {what}", self.preset));
+    }
+}
+
+fn f32_model(cfg: &Config, f: &File) -> Vec<u8> {
+    let tensors: Vec<Tensor> = f.tensors.iter().map(|(k, s, v)| (k.clone(), s.clone(), v.clone())).collect();
+    write_model(cfg, &tensors, Dtype::F32)
+}
+
+fn boxes_of(d: &[Detection]) -> Vec<f32> {
+    d.iter().flat_map(|d| [d.x, d.y, d.yaw, d.length, d.width, d.score, d.class_id as f32]).collect()
+}
+
+/// Boxes: same count, same classes, centres within 1e-3 m, scores within 1e-4, sizes within 1e-3
+/// relative, yaw within 1e-3 rad (mod 2π).
+fn check_boxes(r: &mut Report, what: &str, got: &[f32], want: &[f32]) {
+    let (ng, nw) = (got.len() / 7, want.len() / 7);
+    if ng != nw {
+        r.fail(format!("{what}: {ng} boxes, reference {nw}"));
+    }
+    let mut worst = [0.0f64; 4];
+    for (i, (g, w)) in got.chunks_exact(7).zip(want.chunks_exact(7)).enumerate() {
+        let centre = ((g[0] - w[0]) as f64).hypot((g[1] - w[1]) as f64);
+        let score = ((g[5] - w[5]) as f64).abs();
+        let size = (((g[3] - w[3]) / w[3]) as f64).abs().max((((g[4] - w[4]) / w[4]) as f64).abs());
+        let dyaw = (g[2] as f64 - w[2] as f64).rem_euclid(std::f64::consts::TAU);
+        let yaw = dyaw.min(std::f64::consts::TAU - dyaw);
+        worst = [worst[0].max(centre), worst[1].max(score), worst[2].max(size), worst[3].max(yaw)];
+        if centre > 1e-3 || score > 1e-4 || size > 1e-3 || yaw > 1e-3 || g[6] != w[6] {
+            r.fail(format!("{what}: box {i} {g:?} vs reference {w:?}"));
+            break;
+        }
+    }
+    r.rows.push((format!("{what} ({ng} boxes; centre/score/size/yaw)"), Err { abs: worst[0], scaled: worst[1] }, 0.0));
+    r.rows.push((format!("{what} sizes, yaw"), Err { abs: worst[2], scaled: worst[3] }, 0.0));
+}
+
+fn caps() -> Capacities {
+    Capacities { max_sensors: 1, sweeps_per_sensor: 1, max_points_per_sweep: 10_000, max_detections: 500 }
+}
+
+/// End to end through `Detector`: head maps and boxes.
+fn end_to_end(r: &mut Report, model: &[u8], g: &HashMap<&str, &[f32]>, pts: &[RadarPoint], f16: bool) {
+    let caps = caps();
+    let mut det = common::detector(model, &caps);
+    det.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, pts).expect("push_sweep");
+    let mut out = common::out_buf(&caps);
+    let n = det.detect(0, &Pose::IDENTITY, &mut out).expect("detect");
+    let got = boxes_of(&out[..n]);
+    let (cls, reg) = det.head_maps().expect("head maps");
+    let (cls, reg) = (cls[..g["heads.cls"].len()].to_vec(), reg[..g["heads.reg"].len()].to_vec());
+    if f16 {
+        r.check("f16 detect: heads.cls", &cls, g["heads.cls"], 1e-2);
+        r.check("f16 detect: heads.reg", &reg, g["heads.reg"], 1e-2);
+    } else {
+        r.check("detect: heads.cls", &cls, g["heads.cls"], 1e-4);
+        r.check("detect: heads.reg", &reg, g["heads.reg"], 1e-4);
+        check_boxes(r, "detect: boxes", &got, g["boxes"]);
+        if n < 20 {
+            r.fail(format!("only {n} boxes (the golden frame must give at least 20)"));
+        }
+    }
+}
+
+/// Every stage through the core's public stage functions, each fed the reference's input.
+fn stage_by_stage(r: &mut Report, cfg: &Config, model: &[u8], g: &HashMap<&str, &[f32]>, pts: &[RadarPoint]) {
+    let st = SafeTensors::parse(model).expect("parse");
+    let sizes = weight_sizes(cfg).expect("sizes");
+    let (mut w, mut b) = (vec![0f32; sizes.weights], vec![0f32; sizes.biases]);
+    pack(cfg, &st, &mut w, &mut b).expect("pack");
+    let mut wc = WeightCursor::new(&w, &b);
+
+    // Aggregation (the frame is the dataset's: it is not stored in the golden files).
+    let per_sweep = pts.len();
+    let (mut meta, mut sens, mut store_pts) =
+        (vec![0u64; META_WORDS], vec![0u64; SENSOR_WORDS], vec![0f32; 4 * per_sweep]);
+    let mut store = SweepStore { meta: &mut meta, sensors: &mut sens, points: &mut store_pts, rings: 1, per_sweep };
+    store.push(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, pts);
+    let (mut pos, mut feat5) = (vec![0f32; 2 * per_sweep], vec![0f32; 5 * per_sweep]);
+    let mut stats = FrameStats::default();
+    let n = aggregate(&store, 1, cfg, 0, &Pose::IDENTITY, &mut pos, &mut feat5, 5, &mut stats);
+    pos.truncate(2 * n);
+    feat5.truncate(5 * n);
+
+    // Preprocessing, on the reference's normalised features.
+    let cp = cfg.point_channels();
+    let k = cfg.kernel_points as usize;
+    let mnb = cfg.max_neighbors as usize;
+    let slots = slots_for(n);
+    let mut feat = vec![0f32; n * cp];
+    for (i, row) in feat5.chunks_exact(5).enumerate() {
+        feat[i * cp..i * cp + 5].copy_from_slice(row);
+    }
+    let (mut keys, mut vals) = (vec![0u64; slots], vec![0u32; slots]);
+    let (mut start, mut fill, mut bucket, mut order) = (vec![0u32; n + 1], vec![0u32; n], vec![0u32; n], vec![0u32; n]);
+    let mut cand = vec![0u64; n];
+    let mut nb = vec![0u32; mnb];
+    let rc = cfg.render_channels as usize;
+    let mut acc = vec![0f32; k * cp.max(rc).max(64) + 1024];
+    if let Some(pre) = cfg.preprocess {
+        let index = RadiusIndex::build(
+            IndexBuffers {
+                keys: &mut keys,
+                vals: &mut vals,
+                start: &mut start,
+                fill: &mut fill,
+                bucket: &mut bucket,
+                order: &mut order,
+            },
+            &pos,
+            n,
+            [cfg.grid.x_min, cfg.grid.y_min],
+            pre.rho,
+        );
+        let c = pre.channels as usize;
+        let (mut ping, mut pong) = (vec![0f32; n * c], vec![0f32; n * c]);
+        let buf = PreBuffers { ping: &mut ping, pong: &mut pong, cand: &mut cand, nb: &mut nb, acc: &mut acc };
+        preprocess(&pre, k, &index, &pos, n, &mut feat, cp, &mut wc, buf).expect("preprocess");
+        r.check("preprocess", &feat, g["points.out"], 1e-4);
+    }
+
+    // Anchors and renderers, on the reference's point features (or the raw ones without
+    // preprocessing).
+    let feat = match g.get("points.out") {
+        Some(v) => v.to_vec(),
+        None => feat,
+    };
+    let rows = Rows { data: &feat, stride: cp, offset: 0, channels: cp };
+    let mut grids: Vec<Vec<f32>> = Vec::new();
+    for i in 0..cfg.num_scales() {
+        let (mut tk, mut tv) = (vec![0u64; slots], vec![0u32; slots]);
+        let mut table = CellTable::new(&mut tk, &mut tv);
+        let (mut cell, mut count, mut centroid) = (vec![0u32; n], vec![0u32; n], vec![0f32; 2 * n]);
+        let mut anchors = Anchors { cell: &mut cell, count: &mut count, centroid: &mut centroid, len: 0 };
+        let mut pa = vec![0u32; n];
+        build_anchors(&cfg.grid, i, &pos, n, &mut table, &mut anchors, &mut pa);
+        let a = anchors.len;
+        let want_cells = g[format!("anchors.{i}.cell").as_str()];
+        let cells: Vec<f32> = anchors.cell[..a].iter().map(|&c| c as f32).collect();
+        if cells != want_cells {
+            r.fail(format!("anchors.{i}: cells differ ({a} vs {} anchors)", want_cells.len()));
+            return;
+        }
+        let counts: Vec<f32> = anchors.count[..a].iter().map(|&c| c as f32).collect();
+        r.check(&format!("anchors.{i}.count"), &counts, g[format!("anchors.{i}.count").as_str()], 0.0);
+        r.check(
+            &format!("anchors.{i}.centroid"),
+            &anchors.centroid[..2 * a],
+            g[format!("anchors.{i}.centroid").as_str()],
+            1e-4,
+        );
+        let mut anchor_feat = vec![0f32; a * rc];
+        let mut input = vec![0f32; (cp + 7).max(rc)];
+        let mut out = vec![0f32; rc];
+        match cfg.renderer {
+            Renderer::PointPillars => {
+                let layer = wc.linear(cp + 4, rc).expect("linear");
+                render_pillars(&cfg.grid, i, &pos, rows, &anchors, &pa, &layer, &mut input, &mut out, &mut anchor_feat);
+            }
+            Renderer::Kpbev => {
+                let layers = KpbevLayers {
+                    linear1: wc.linear(cp + 7, rc).expect("linear1"),
+                    kpconv: wc.kpconv(rc, rc, k).expect("kpconv"),
+                    linear2: wc.linear(rc, rc).expect("linear2"),
+                };
+                let (rho, rho_k) = cfg.kpbev_radius(i);
+                let index = RadiusIndex::build(
+                    IndexBuffers {
+                        keys: &mut keys,
+                        vals: &mut vals,
+                        start: &mut start,
+                        fill: &mut fill,
+                        bucket: &mut bucket,
+                        order: &mut order,
+                    },
+                    &pos,
+                    n,
+                    [cfg.grid.x_min, cfg.grid.y_min],
+                    rho,
+                );
+                let mut point_feat = vec![0f32; n * rc];
+                let mut kp_out = vec![0f32; rc];
+                let buf = KpbevBuffers {
+                    point_feat: &mut point_feat,
+                    anchor_feat: &mut anchor_feat,
+                    input: &mut input,
+                    out: &mut out,
+                    cand: &mut cand,
+                    nb: &mut nb,
+                    acc: &mut acc,
+                    kp_out: &mut kp_out,
+                };
+                render_kpbev(&cfg.grid, i, rho_k, &pos, rows, &anchors, &pa, &index, &layers, buf);
+            }
+        }
+        let want = g[format!("render.{i}").as_str()];
+        r.check(&format!("render.{i}"), &anchor_feat, want, 1e-4);
+        // The reference grid: its anchor rows scattered (empty cells 0).
+        let (h, w) = (cfg.grid.height(i), cfg.grid.width(i));
+        let mut grid = vec![0f32; rc * h * w];
+        for (row, &c) in want.chunks_exact(rc).zip(want_cells.iter()) {
+            for (ch, v) in row.iter().enumerate() {
+                grid[ch * h * w + c as usize] = *v;
+            }
+        }
+        grids.push(grid);
+    }
+
+    // Backbone, on the reference's grids.
+    let (h0, w0) = dims(cfg, 0);
+    let sc = cfg.stem_channels as usize;
+    let big = (0..STAGES)
+        .map(|s| {
+            let (h, w) = dims(cfg, s);
+            let c = cfg.stage_in(s).max(cfg.stage_out(s)).max(cfg.stage_widths[s] as usize);
+            c * h * w
+        })
+        .max()
+        .unwrap();
+    let stage_len = |s: usize| {
+        let (h, w) = dims(cfg, s + 1);
+        (cfg.stage_out(s) + rc) * h * w
+    };
+    let (mut s0, mut s1, mut s2, mut s3) =
+        (vec![0f32; stage_len(0)], vec![0f32; stage_len(1)], vec![0f32; stage_len(2)], vec![0f32; stage_len(3)]);
+    let (mut stem_a, mut stem_b) = (vec![0f32; sc * h0 * w0], vec![0f32; sc * h0 * w0]);
+    let (mut t1, mut t2, mut x0, mut x1) = (vec![0f32; big], vec![0f32; big], vec![0f32; big], vec![0f32; big]);
+    let grid_refs: Vec<&[f32]> = grids.iter().map(|v| v.as_slice()).collect();
+    {
+        let mut buf = BackboneBuffers {
+            stem: [&mut stem_a, &mut stem_b],
+            stage_out: [&mut s0, &mut s1, &mut s2, &mut s3],
+            t1: &mut t1,
+            t2: &mut t2,
+            x: [&mut x0, &mut x1],
+        };
+        backbone(cfg, &grid_refs, &mut wc, &mut buf).expect("backbone");
+        for s in 0..STAGES {
+            let (h, w) = dims(cfg, s + 1);
+            let len = cfg.stage_out(s) * h * w;
+            r.check(
+                &format!("backbone.stage.{s}"),
+                &buf.stage_out[s][..len],
+                g[format!("backbone.stage.{s}").as_str()],
+                1e-4,
+            );
+        }
+    }
+
+    // FPN, on the reference's stage outputs.
+    let mut stages: Vec<Vec<f32>> = (0..STAGES)
+        .map(|s| {
+            let mut v = vec![0f32; stage_len(s)];
+            let want = g[format!("backbone.stage.{s}").as_str()];
+            v[..want.len()].copy_from_slice(want);
+            v
+        })
+        .collect();
+    let fc = cfg.fpn_channels as usize;
+    let hs = cfg.head_stage();
+    let level_len = |j: usize| {
+        let (h, w) = dims(cfg, j + 1);
+        fc * h * w
+    };
+    let (mut l0, mut l1, mut l2, mut l3) =
+        (vec![0f32; level_len(0)], vec![0f32; level_len(1)], vec![0f32; level_len(2)], vec![0f32; level_len(3)]);
+    let mut up = vec![0f32; level_len(0)];
+    {
+        let [a, bb, c, d] = &mut stages[..] else { unreachable!() };
+        let stage_refs: [&mut [f32]; STAGES] =
+            [a.as_mut_slice(), bb.as_mut_slice(), c.as_mut_slice(), d.as_mut_slice()];
+        let mut buf = FpnBuffers { level: [&mut l0, &mut l1, &mut l2, &mut l3], up: &mut up };
+        fpn(cfg, &stage_refs, &mut wc, &mut buf).expect("fpn");
+        for j in hs..STAGES {
+            r.check(&format!("fpn.level.{j}"), &buf.level[j][..], g[format!("fpn.level.{j}").as_str()], 1e-4);
+        }
+    }
+
+    // Heads, on the reference's FPN output.
+    let (hh, hw) = dims(cfg, cfg.head_stride_log2 as usize);
+    let plane = hh * hw;
+    let hc = cfg.head_channels as usize;
+    let nc = cfg.num_classes as usize;
+    let groups = cfg.groups().len();
+    let (mut ta, mut tb) = (vec![0f32; hc * plane], vec![0f32; hc * plane]);
+    let (mut cls, mut reg) = (vec![0f32; nc * plane], vec![0f32; groups * 6 * plane]);
+    {
+        let mut buf = HeadBuffers { tower: [&mut ta, &mut tb], cls: &mut cls, reg: &mut reg };
+        heads(cfg, g[format!("fpn.level.{hs}").as_str()], &mut wc, &mut buf).expect("heads");
+    }
+    r.check("heads.cls", &cls, g["heads.cls"], 1e-4);
+    r.check("heads.reg", &reg, g["heads.reg"], 1e-4);
+
+    // Decoding and NMS, on the reference's head maps.
+    let mut keys = vec![0u64; nc * plane];
+    let mut boxes = vec![0f32; 5 * cfg.pre_nms_top_k as usize];
+    let mut keep = vec![0u32; 500];
+    let mut out = vec![Detection::default(); 500];
+    let mut stats = FrameStats::default();
+    let kept = decode(
+        cfg,
+        g["heads.cls"],
+        g["heads.reg"],
+        DecodeBuffers { keys: &mut keys, boxes: &mut boxes, keep: &mut keep },
+        &mut out,
+        &mut stats,
+    );
+    check_boxes(r, "decode", &boxes_of(&out[..kept]), g["boxes"]);
+}
+
+#[test]
+fn golden_parity_all_presets() {
+    // The golden frame's points are the dataset's (not stored in tests/golden).
+    let Some(root) = common::astyx_root() else { return };
+    let dir = golden_dir();
+    let index: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("index.json")).expect("tests/golden/index.json"))
+            .expect("index.json");
+    let mut failures = Vec::new();
+    let mut table = String::new();
+    for preset in PRESETS {
+        let model16 = std::fs::read(dir.join(format!("{preset}.model.safetensors"))).expect("model");
+        let mf = File::read(&dir.join(format!("{preset}.model.safetensors")));
+        let sf = File::read(&dir.join(format!("{preset}.stages.safetensors")));
+        let g = sf.map();
+        let idx: serde_json::Value = serde_json::from_str(sf.meta["golden.index"].as_str().unwrap()).unwrap();
+        assert_eq!(idx["preset"], preset);
+        assert!(idx["boxes"].as_u64().unwrap() >= 20, "{preset}: golden frame with fewer than 20 boxes");
+        let cfg = *common::detector(&model16, &caps()).config();
+        let model32 = f32_model(&cfg, &mf);
+        let mut r = Report { preset, rows: Vec::new(), failures: Vec::new() };
+
+        // The input is the dataset's frame as the Rust reader parses it.
+        let frame = index["frame"].as_u64().unwrap() as u32;
+        let pts = kpbev::astyx::read_points(&root, frame).expect("astyx");
+        end_to_end(&mut r, &model32, &g, &pts, false);
+        end_to_end(&mut r, &model16, &g, &pts, true);
+        stage_by_stage(&mut r, &cfg, &model32, &g, &pts);
+        for (stage, e, tol) in &r.rows {
+            table.push_str(&format!(
+                "{preset:16} {stage:52} abs {:.2e} scaled {:.2e} (tol {tol:.0e})\n",
+                e.abs, e.scaled
+            ));
+        }
+        failures.extend(r.failures);
+    }
+    println!("{table}");
+    assert!(failures.is_empty(), "golden parity failures:\n{}\n\n{table}", failures.join("\n"));
+}

@@ -1,0 +1,80 @@
+"""Training: targets, augmentation and a few steps on a fixed mini-batch whose loss falls."""
+
+import math
+
+import numpy as np
+import torch
+
+from kpbev_train.config import reduced
+from kpbev_train.model import KpbevNet
+from kpbev_train.targets import head_centres, raw_targets
+from kpbev_train.train import augment, fit_statistics, load_astyx, train_steps
+
+
+def test_targets_mark_cells_inside_the_box():
+    cfg = reduced("pointpillars-ss")
+    cx, cy = head_centres(cfg)
+    # A 4.5 x 1.8 car at a head-cell centre, heading along x.
+    x, y = float(cx[5, 7]), float(cy[5, 7])
+    cls, reg, pos = raw_targets(cfg, np.array([[0, x, y, 0.0, 4.5, 1.8]]))
+    assert cls[0, 5, 7] == 1 and pos[0].sum() == cls[0].sum() == 3  # 3 cells of 2 m along x
+    assert reg[2, 5, 7] == 0.0 and math.isclose(reg[5, 5, 7], math.log(4.5), rel_tol=1e-6)
+    assert math.isclose(reg[2, 5, 8], -2.0, rel_tol=1e-6)  # dx from the next cell's centre
+
+
+def test_augment_moves_points_and_boxes_together():
+    rng = np.random.default_rng(1)
+    pts = np.array([[20.0, 3.0, 1.0, 40.0], [21.0, 3.0, 0.0, 45.0]], np.float32)
+    boxes = np.array([[0, 20.0, 3.0, 0.3, 4.0, 2.0]])
+    for _ in range(10):
+        p, b = augment(pts, boxes, rng)
+        assert np.allclose(p[0, :2], b[0, 1:3], atol=1e-4)  # the point at the centre stays there
+        d = p[1, :2] - p[0, :2]
+        assert 0.95 - 1e-4 <= np.hypot(*d) <= 1.05 + 1e-4
+        assert abs(b[0, 4] / 4.0 - np.hypot(*d)) < 1e-4  # the same scale
+
+
+def test_loss_falls_on_a_fixed_mini_batch(astyx_root):
+    torch.manual_seed(0)
+    cfg = reduced("kpbev-ss")
+    data = load_astyx(astyx_root, range(0, 2), cfg)
+    fit_statistics(cfg, data)
+    net = KpbevNet(cfg, seed=0)
+    losses = train_steps(net, data, steps=8, lr=2e-3)
+    assert all(math.isfinite(v) for v in losses)
+    assert losses[-1] < 0.8 * losses[0], losses
+
+
+def test_ddp_two_cpu_processes(repo, astyx_root, tmp_path):
+    """torchrun with 2 gloo processes on the CPU: one step each, rank 0 logs, checkpoints and exports."""
+    import os
+    import subprocess
+    import sys
+
+    from kpbev_train import export
+
+    env = dict(os.environ, PYTHONPATH=str(repo / "train"), OMP_NUM_THREADS="1")
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
+           "-m", "kpbev_train.train", "--preset", "pointpillars-ss", "--compact", "--reduced", "--epochs", "1",
+           "--batch", "1", "--threads", "1", "--train-frames", "0..4", "--val-frames", "320..321",
+           "--out", str(tmp_path / "run"), "--export", str(tmp_path / "m.safetensors")]
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-4000:]
+    rows = (tmp_path / "run" / "log.csv").read_text().splitlines()
+    assert rows[0].startswith("epoch,step,loss") and len(rows) == 1 + 2 + 1  # 4 frames / 2 ranks / batch 1
+    net = export.load(tmp_path / "m.safetensors")
+    assert net.cfg.grid["x_max"] == 48.0
+
+
+def test_training_is_deterministic_on_the_cpu(astyx_root):
+    def run():
+        torch.manual_seed(3)
+        cfg = reduced("pointpillars-ss")
+        data = load_astyx(astyx_root, range(10, 12), cfg)
+        fit_statistics(cfg, data)
+        net = KpbevNet(cfg, seed=3)
+        return train_steps(net, data, steps=3), [p.detach().clone() for p in net.parameters()]
+
+    (l1, p1), (l2, p2) = run(), run()
+    assert l1 == l2
+    assert all(torch.equal(a, b) for a, b in zip(p1, p2))
