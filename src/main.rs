@@ -70,6 +70,9 @@ enum Cmd {
         /// Also draw the anchors (non-empty cell centres) of this many scales.
         #[arg(long, default_value_t = 0)]
         anchors: usize,
+        /// Draw only predictions with at least this score.
+        #[arg(long, default_value_t = 0.0)]
+        min_score: f32,
         #[arg(long, default_value = "bev.png")]
         out: PathBuf,
     },
@@ -223,7 +226,7 @@ fn run(cli: Cli) -> Result<(), String> {
             print!("{}", kpbev::demo::format(&s));
             Ok(())
         }
-        Cmd::Render { astyx: root, frame, model, anchors, out } => {
+        Cmd::Render { astyx: root, frame, model, anchors, min_score, out } => {
             let pts = astyx::read_points(&root, frame).map_err(|e| e.to_string())?;
             let gt = kpbev::demo::astyx_draw_boxes(&root, frame)?;
             let (grid, preds) = match model {
@@ -233,6 +236,7 @@ fn run(cli: Cli) -> Result<(), String> {
                 }
                 None => (kpbev_core::Config::preset(Preset::KpbevMs, GridKind::Astyx, Size::Paper).grid, Vec::new()),
             };
+            let preds: Vec<_> = preds.into_iter().filter(|(_, s)| *s >= min_score).collect();
             let scene = kpbev::render::Scene {
                 grid,
                 points: &pts,
