@@ -16,5 +16,6 @@ pub mod render;
 pub mod results;
 pub mod rng;
 pub mod sim;
+pub mod vod;
 
 pub use kpbev_core as core;

@@ -103,6 +103,19 @@ enum Cmd {
         #[arg(long)]
         png: Option<PathBuf>,
     },
+    /// Per-stage latency (p50 / p99 / max) of a model over a sequence of Astyx frames, and its
+    /// arena bytes.
+    Bench {
+        #[arg(long)]
+        model: PathBuf,
+        #[arg(long)]
+        astyx: Option<PathBuf>,
+        /// Frame range `A..B`, run in order (repeated with --repeat).
+        #[arg(long, default_value = "320..400")]
+        frames: String,
+        #[arg(long, default_value_t = 1)]
+        repeat: u32,
+    },
     /// Write a synthetic dataset in the nuScenes v1.0-mini layout (no licence attached).
     Sim {
         #[arg(long)]
@@ -248,6 +261,14 @@ fn run(cli: Cli) -> Result<(), String> {
             let png = kpbev::canvas::encode_png(&kpbev::render::render(&scene))?;
             std::fs::write(&out, png).map_err(|e| format!("{}: {e}", out.display()))?;
             eprintln!("wrote {}", out.display());
+            Ok(())
+        }
+        Cmd::Bench { model, astyx: root, frames, repeat } => {
+            let root = root.or_else(astyx::default_root).ok_or("the Astyx dataset is absent: pass --astyx DIR")?;
+            let (a, b) = parse_range(&frames)?;
+            let bytes = std::fs::read(&model).map_err(|e| format!("{}: {e}", model.display()))?;
+            let r = kpbev::demo::bench(&bytes, &root, a..b, repeat.max(1))?;
+            print!("{r}");
             Ok(())
         }
         Cmd::Sim { out, scenes, seed } => {

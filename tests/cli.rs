@@ -118,6 +118,14 @@ fn detect_eval_render_on_astyx() {
     let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
     // (The devkit's arithmetic gives 1 + 4e-16 here too.)
     assert!((r["classes"]["car"]["map"].as_f64().unwrap() - 1.0).abs() < 1e-9);
+    // Per-stage latency and arena bytes.
+    let (ok, out, err) =
+        kpbev(&["bench", "--model", s(&m), "--astyx", s(&root), "--frames", "320..323", "--repeat", "2"]);
+    assert!(ok, "{err}");
+    assert!(out.starts_with("6 frames, arena "), "{out}");
+    for row in ["aggregation", "backbone+fpn", "heads", "decode+nms", "total"] {
+        assert!(out.lines().any(|l| l.starts_with(row)), "{row} missing in {out}");
+    }
     // A BEV picture with predictions and anchors.
     let bev = d.join("bev.png");
     let (ok, _, err) =

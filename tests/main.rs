@@ -19,3 +19,4 @@ mod model_format;
 mod nuscenes_reader;
 mod properties;
 mod sim;
+mod vod_reader;
