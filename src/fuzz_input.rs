@@ -66,7 +66,8 @@ impl Bytes<'_> {
     }
 }
 
-fn bits(d: &[Detection]) -> Vec<[u32; 7]> {
+/// Bit patterns of detections (every field), for exact comparison.
+pub fn bits(d: &[Detection]) -> Vec<[u32; 7]> {
     d.iter()
         .map(|d| {
             [

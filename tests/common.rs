@@ -78,18 +78,4 @@ pub fn out_buf(caps: &Capacities) -> Vec<Detection> {
 }
 
 /// Bit patterns of detections, for exact comparison.
-pub fn bits(d: &[Detection]) -> Vec<[u32; 7]> {
-    d.iter()
-        .map(|d| {
-            [
-                d.x.to_bits(),
-                d.y.to_bits(),
-                d.yaw.to_bits(),
-                d.length.to_bits(),
-                d.width.to_bits(),
-                d.score.to_bits(),
-                d.class_id,
-            ]
-        })
-        .collect()
-}
+pub use kpbev::fuzz_input::bits;
