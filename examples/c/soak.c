@@ -184,7 +184,8 @@ int main(int argc, char **argv) {
         fprintf(stderr, "too few boxes for a meaningful soak\n");
         bad = 1;
     }
-    if (rss_warm <= 0 || rss_end > rss_warm) {
+    /* No growth; 64 KiB of slack only for the kernel paging in code of a rarely taken branch. */
+    if (rss_warm <= 0 || rss_end > rss_warm + 64) {
         fprintf(stderr, "process memory grew: %ld -> %ld KiB\n", rss_warm, rss_end);
         bad = 1;
     }
