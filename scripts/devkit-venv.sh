@@ -45,23 +45,7 @@ PINS=(
 )
 
 check() {
-    "$VENV/bin/python" - "${PINS[@]}" <<'PY'
-import sys
-from importlib.metadata import version, PackageNotFoundError
-bad = []
-for pin in sys.argv[1:]:
-    name, want = pin.split("==")
-    try:
-        have = version(name)
-    except PackageNotFoundError:
-        have = None
-    if have != want:
-        bad.append(f"{name}: have {have}, want {want}")
-if bad:
-    print("devkit-venv: " + "; ".join(bad))
-    sys.exit(1)
-import nuscenes.eval.detection.algo  # noqa: F401  (imports cleanly)
-PY
+    "$VENV/bin/python" scripts/venv-pins.py devkit-venv nuscenes.eval.detection.algo "${PINS[@]}"
 }
 
 if [[ -x "$VENV/bin/python" ]] && check >/dev/null 2>&1; then

@@ -21,23 +21,7 @@ PINS=(
 )
 
 check() {
-    "$VENV/bin/python" - "${PINS[@]}" <<'PY'
-import sys
-from importlib.metadata import version, PackageNotFoundError
-bad = []
-for pin in sys.argv[1:]:
-    name, want = pin.split("==")
-    try:
-        have = version(name)
-    except PackageNotFoundError:
-        have = None
-    if have != want:
-        bad.append(f"{name}: have {have}, want {want}")
-if bad:
-    print("train-venv: " + "; ".join(bad))
-    sys.exit(1)
-import torch  # noqa: F401  (imports cleanly)
-PY
+    "$VENV/bin/python" scripts/venv-pins.py train-venv torch "${PINS[@]}"
 }
 
 if [[ -x "$VENV/bin/python" ]] && check >/dev/null 2>&1; then

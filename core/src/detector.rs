@@ -289,12 +289,11 @@ impl<'a> Detector<'a> {
         let phase = per.phase;
 
         // Point stages.
-        let n;
         {
             let mut pc = Carver::new(&mut *phase);
             let pp = carve_points::<T>(&mut pc, &sizes)?;
             let cp = sizes.point_channels;
-            n = aggregate(&store, sizes.sensors, &cfg, t_ref, pose, pp.pos, pp.feat, cp, &mut stats);
+            let n = aggregate(&store, sizes.sensors, &cfg, t_ref, pose, pp.pos, pp.feat, cp, &mut stats);
             let t1 = now();
             times.aggregation_ns = t1.saturating_sub(t0);
             if n == 0 {
@@ -424,7 +423,6 @@ impl<'a> Detector<'a> {
         let te = now();
         times.nms_ns = te.saturating_sub(tn);
         times.total_ns = te.saturating_sub(t0);
-        let _ = n;
         self.stats = stats;
         self.times = times;
         Ok(kept)

@@ -20,7 +20,6 @@
 //! `nn` → `post`, called in order by [`Detector`].
 #![no_std]
 #![forbid(unsafe_code)]
-#![warn(missing_docs)]
 #![allow(missing_docs)]
 
 pub mod arena;

@@ -228,7 +228,6 @@ pub enum Size {
 impl Config {
     /// The config of a preset on a grid (SPEC 10), with identity statistics.
     pub fn preset(preset: Preset, grid: GridKind, size: Size) -> Config {
-        let astyx = grid == GridKind::Astyx;
         let (grid, groups, names): (Grid, &[u32], &[&str]) = match grid {
             GridKind::Nuscenes => (
                 Grid { x_min: -60.0, x_max: 60.0, y_min: -60.0, y_max: 60.0, cell: 0.5 },
@@ -315,7 +314,6 @@ impl Config {
             }
         }
         cfg.num_classes = names.len() as u32;
-        let _ = astyx;
         cfg
     }
 
@@ -374,7 +372,6 @@ impl Config {
         (self.kpbev_rho * f, self.kpbev_rho_k * f)
     }
 
-    /// The radius ρ, in metres, of the renderer's KPConv at scale `i`.
     /// Checks every invariant the kernels rely on, so the hot path runs check-free.
     pub fn validate(&self) -> Result<(), Error> {
         let bad = |field: &str| Err(Error::model(ModelFault::BadConfig, field));

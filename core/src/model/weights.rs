@@ -83,7 +83,9 @@ pub fn for_each_layer(cfg: &Config, f: &mut dyn FnMut(&Layer) -> Result<(), Erro
         let base = name2("render", i);
         match cfg.renderer {
             Renderer::PointPillars => {
-                emit(name_idx(&Name::new("render"), i, ".linear"), LayerKind::LinearBn, cp + 4, rc)?
+                let mut n = base;
+                n.push(".linear");
+                emit(n, LayerKind::LinearBn, cp + 4, rc)?
             }
             Renderer::Kpbev => {
                 let mut a = base;
