@@ -8,7 +8,7 @@ use half::f16;
 pub use crate::arena::Capacities;
 use crate::arena::{align_offset, carve_cnn, carve_persistent, carve_points, Carver, Sizes};
 use crate::backbone::Backbone;
-use crate::error::{Capacity, Error, InputFault, ModelFault};
+use crate::error::{Capacity, Error, InputFault};
 use crate::frame::aggregate::aggregate;
 use crate::frame::pose::Pose;
 pub use crate::frame::sweeps::RadarPoint;
@@ -16,10 +16,10 @@ use crate::frame::sweeps::SweepStore;
 use crate::grid::anchors::{build_anchors, Anchors};
 use crate::grid::hash::CellTable;
 use crate::grid::neighbors::{IndexBuffers, RadiusIndex};
-use crate::model::config::{Config, Renderer, FORMAT_VERSION};
-use crate::model::json::JsonDoc;
+use crate::model::config::{Config, Renderer};
+use crate::model::file::ModelFile;
 use crate::model::safetensors::SafeTensors;
-use crate::model::weights::{check, pack, WeightCursor, WeightDtype};
+use crate::model::weights::{pack, WeightCursor, WeightDtype};
 use crate::nn::backbone::backbone;
 use crate::nn::fpn::fpn;
 use crate::nn::head::heads;
@@ -46,42 +46,11 @@ pub enum Precision {
     F16,
 }
 
-/// A model parsed and validated, before any arena exists.
-struct Parsed<'m> {
-    st: SafeTensors<'m>,
-    cfg: Config,
-    dtype: WeightDtype,
-}
-
-fn parse(model: &[u8]) -> Result<Parsed<'_>, Error> {
-    let st = SafeTensors::parse(model)?;
-    let version =
-        st.metadata("kpbev.format_version").ok_or(Error::model(ModelFault::BadConfig, "kpbev.format_version"))?;
-    let v = version
-        .root()
-        .and_then(|_| parse_version(&version))
-        .ok_or(Error::model(ModelFault::BadConfig, "kpbev.format_version"))?;
-    if v != FORMAT_VERSION {
-        return Err(Error::unsupported("kpbev.format_version"));
-    }
-    let doc = st.metadata("kpbev.config").ok_or(Error::model(ModelFault::BadConfig, "kpbev.config"))?;
-    let root = doc.root().ok_or(Error::model(ModelFault::BadConfig, "kpbev.config"))?;
-    let cfg = Config::from_json(&root)?;
-    cfg.validate()?;
-    let dtype = check(&cfg, &st)?;
-    Ok(Parsed { st, cfg, dtype })
-}
-
-/// The metadata value is a string like `"1"`: its escaped doc holds the digits themselves.
-fn parse_version(doc: &JsonDoc<'_>) -> Option<u32> {
-    doc.root()?.as_u64().and_then(|v| u32::try_from(v).ok())
-}
-
 /// Exactly the bytes [`Detector::new`] needs for `model` and `caps`, at any alignment.
 /// Validates the whole model file (same errors as `new`); checked arithmetic throughout, so an
 /// oversized request on a 32-bit target is `CapacityExceeded { capacity: ArenaSize, .. }`.
 pub fn arena_bytes(model: &[u8], caps: &Capacities) -> Result<usize, Error> {
-    let p = parse(model)?;
+    let p = ModelFile::parse(model)?;
     Sizes::new(&p.cfg, caps, p.dtype)?.arena_bytes()
 }
 
@@ -105,7 +74,7 @@ impl<'a> Detector<'a> {
     /// `arena` must hold at least `arena_bytes(model, caps)` bytes; any alignment works.
     /// On error nothing is kept (the arena's contents are unspecified).
     pub fn new(model: &[u8], caps: &Capacities, arena: &'a mut [u8]) -> Result<Detector<'a>, Error> {
-        let p = parse(model)?;
+        let p = ModelFile::parse(model)?;
         let sizes = Sizes::new(&p.cfg, caps, p.dtype)?;
         let needed = sizes.arena_bytes()?;
         if arena.len() < needed {
