@@ -376,9 +376,12 @@ enum kpbev_status kpbev_init(const uint8_t *model,
                              struct kpbev_detector **out);
 
 /**
- * The GPU (wgpu) variant of `kpbev_init`, same arguments. There is no GPU backend in this
- * build: after the null checks it returns `KPBEV_BACKEND_UNAVAILABLE`, sets `*out` to NULL
- * and does not touch the arena.
+ * The GPU (wgpu) variant of `kpbev_init`, same arguments: backbone, FPN and heads run on
+ * the adapter that `WGPU_BACKEND` / `WGPU_ADAPTER_NAME` select (headless), everything else
+ * in the arena as on the CPU. The model is checked first (the statuses of `kpbev_init`);
+ * without a usable adapter (or in a build without the `wgpu` feature) it returns
+ * `KPBEV_BACKEND_UNAVAILABLE`, sets `*out` to NULL and does not touch the arena. The GPU
+ * resources live on the heap until `kpbev_release` (or a re-init of the arena) frees them.
  */
 enum kpbev_status kpbev_init_wgpu(const uint8_t *model,
                                   size_t model_len,
@@ -432,7 +435,8 @@ enum kpbev_status kpbev_class_name(const struct kpbev_detector *det,
                                    const char **out_name);
 
 /**
- * Frees the detector's backend resources (none on the CPU) and ends the handle's life:
+ * Frees the detector's backend resources (the GPU's, after `kpbev_init_wgpu`; none on the
+ * CPU) and ends the handle's life:
  * every later call with it returns `KPBEV_INVALID_INPUT` (a second release too). Afterwards
  * the arena may be freed or reused. Calling it is optional on the CPU path.
  */

@@ -18,7 +18,8 @@ use crate::results::{astyx_ground_truth, astyx_token, to_box};
 /// Astyx validation frames (the split of `models/README.md`).
 pub const VAL_FRAMES: std::ops::Range<u32> = 320..400;
 
-struct Mono(Instant);
+/// A monotonic clock for the core's stage timings.
+pub struct Mono(pub Instant);
 impl Clock for Mono {
     fn now_ns(&self) -> u64 {
         self.0.elapsed().as_nanos() as u64
@@ -44,7 +45,8 @@ pub struct Summary {
     pub png: Option<PathBuf>,
 }
 
-fn percentile(v: &mut [f64], p: f64) -> f64 {
+/// The `p` quantile of `v` (nearest rank; sorts `v`).
+pub fn percentile(v: &mut [f64], p: f64) -> f64 {
     v.sort_by(|a, b| a.total_cmp(b));
     if v.is_empty() {
         return 0.0;
@@ -275,54 +277,4 @@ pub fn models_dir() -> PathBuf {
     } else {
         PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models")
     }
-}
-
-/// Picks one stage's time out of [`StageTimes`].
-type StageOf = dyn Fn(&StageTimes) -> u64;
-
-/// `kpbev bench`: `model` over Astyx `frames` (`repeat` times), one frame per detector call
-/// (reset between frames); p50 / p99 / max per stage and of the total, and the arena bytes.
-pub fn bench(model: &[u8], root: &Path, frames: std::ops::Range<u32>, repeat: u32) -> Result<String, String> {
-    let caps = Capacities { max_sensors: 1, sweeps_per_sensor: 1, max_points_per_sweep: 16_384, max_detections: 500 };
-    let need = arena_bytes(model, &caps).map_err(|e| e.to_string())?;
-    let mut arena = vec![0u8; need];
-    let clock = Mono(Instant::now());
-    let mut det = Detector::new(model, &caps, &mut arena).map_err(|e| e.to_string())?;
-    det.set_clock(&clock);
-    let pts: Vec<_> =
-        frames.map(|id| astyx::read_points(root, id).map_err(|e| e.to_string())).collect::<Result<_, _>>()?;
-    let mut out = vec![Detection::default(); caps.max_detections as usize];
-    let mut times: Vec<StageTimes> = Vec::new();
-    for _ in 0..repeat {
-        for p in &pts {
-            det.reset();
-            det.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, p).map_err(|e| e.to_string())?;
-            det.detect(0, &Pose::IDENTITY, &mut out).map_err(|e| e.to_string())?;
-            times.push(*det.stage_times());
-        }
-    }
-    let stat = |f: &dyn Fn(&StageTimes) -> u64| {
-        let mut v: Vec<f64> = times.iter().map(|t| f(t) as f64 / 1e6).collect();
-        let max = v.iter().copied().fold(0.0, f64::max);
-        (percentile(&mut v, 0.5), percentile(&mut v, 0.99), max)
-    };
-    let mut t = format!("{} frames, arena {} bytes, one thread\n", times.len(), need);
-    t.push_str(&format!("{:<16} {:>10} {:>10} {:>10}\n", "stage (ms)", "p50", "p99", "max"));
-    let rows: [(&str, &StageOf); 10] = [
-        ("aggregation", &|t| t.aggregation_ns),
-        ("preprocessing", &|t| t.preprocessing_ns),
-        ("render scale 0", &|t| t.rendering_ns[0]),
-        ("render scale 1", &|t| t.rendering_ns[1]),
-        ("render scale 2", &|t| t.rendering_ns[2]),
-        ("render scale 3", &|t| t.rendering_ns[3]),
-        ("backbone+fpn", &|t| t.backbone_ns),
-        ("heads", &|t| t.heads_ns),
-        ("decode+nms", &|t| t.nms_ns),
-        ("total", &|t| t.total_ns),
-    ];
-    for (name, f) in rows {
-        let (p50, p99, max) = stat(f);
-        t.push_str(&format!("{name:<16} {p50:>10.3} {p99:>10.3} {max:>10.3}\n"));
-    }
-    Ok(t)
 }

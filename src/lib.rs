@@ -4,6 +4,7 @@
 //! and demos), reading datasets (Astyx HiRes2019), and the `kpbev` command line.
 
 pub mod astyx;
+pub mod bench;
 pub mod canvas;
 pub mod demo;
 pub mod eval;

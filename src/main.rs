@@ -115,6 +115,10 @@ enum Cmd {
         frames: String,
         #[arg(long, default_value_t = 1)]
         repeat: u32,
+        /// Where the CNN runs: `cpu` (the core) or `wgpu` (kpbev-gpu; WGPU_BACKEND and
+        /// WGPU_ADAPTER_NAME pick the adapter).
+        #[arg(long, value_enum, default_value_t = BenchBackend::Cpu)]
+        backend: BenchBackend,
     },
     /// Write a synthetic dataset in the nuScenes v1.0-mini layout (no licence attached).
     Sim {
@@ -125,6 +129,12 @@ enum Cmd {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum BenchBackend {
+    Cpu,
+    Wgpu,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -263,11 +273,15 @@ fn run(cli: Cli) -> Result<(), String> {
             eprintln!("wrote {}", out.display());
             Ok(())
         }
-        Cmd::Bench { model, astyx: root, frames, repeat } => {
+        Cmd::Bench { model, astyx: root, frames, repeat, backend } => {
             let root = root.or_else(astyx::default_root).ok_or("the Astyx dataset is absent: pass --astyx DIR")?;
             let (a, b) = parse_range(&frames)?;
             let bytes = std::fs::read(&model).map_err(|e| format!("{}: {e}", model.display()))?;
-            let r = kpbev::demo::bench(&bytes, &root, a..b, repeat.max(1))?;
+            let backend = match backend {
+                BenchBackend::Cpu => kpbev::bench::Backend::Cpu,
+                BenchBackend::Wgpu => kpbev::bench::Backend::Wgpu,
+            };
+            let r = kpbev::bench::bench(&bytes, &root, a..b, repeat.max(1), backend)?;
             print!("{r}");
             Ok(())
         }

@@ -27,6 +27,7 @@ static int fail(const char *what, kpbev_status s) {
 int main(int argc, char **argv) {
     const char *model_path, *dir;
     unsigned first = 0, count = 5, i;
+    int use_wgpu = 0;
     uint8_t *model = NULL;
     size_t model_len = 0, arena_len = 0, n_out = 0;
     void *arena = NULL;
@@ -40,7 +41,7 @@ int main(int argc, char **argv) {
     int rc = 1;
 
     if (argc < 3) {
-        fprintf(stderr, "usage: %s MODEL.safetensors ASTYX_RADAR_DIR [FIRST [COUNT]]\n", argv[0]);
+        fprintf(stderr, "usage: %s MODEL.safetensors ASTYX_RADAR_DIR [FIRST [COUNT [cpu|wgpu]]]\n", argv[0]);
         return 2;
     }
     model_path = argv[1];
@@ -50,6 +51,9 @@ int main(int argc, char **argv) {
     }
     if (argc > 4) {
         count = (unsigned)strtoul(argv[4], NULL, 10);
+    }
+    if (argc > 5) {
+        use_wgpu = strcmp(argv[5], "wgpu") == 0;
     }
     if (!example_is_dir(dir)) {
         printf("detect: skipping: %s is absent (no Astyx frames to run on)\n", dir);
@@ -76,9 +80,19 @@ int main(int argc, char **argv) {
         fprintf(stderr, "detect: out of memory (%lu arena bytes)\n", (unsigned long)arena_len);
         goto done;
     }
-    s = kpbev_init(model, model_len, &caps, arena, arena_len, &det);
+    if (use_wgpu) {
+        /* The CNN on the GPU (WGPU_BACKEND / WGPU_ADAPTER_NAME pick the adapter). */
+        s = kpbev_init_wgpu(model, model_len, &caps, arena, arena_len, &det);
+        if (s == KPBEV_BACKEND_UNAVAILABLE && getenv("KPBEV_EXPECT_GPU") == NULL) {
+            printf("detect: skipping: no GPU adapter (%s)\n", kpbev_status_str((uint32_t)s));
+            rc = 0;
+            goto done;
+        }
+    } else {
+        s = kpbev_init(model, model_len, &caps, arena, arena_len, &det);
+    }
     if (s != KPBEV_OK) {
-        rc = fail("kpbev_init", s);
+        rc = fail(use_wgpu ? "kpbev_init_wgpu" : "kpbev_init", s);
         goto done;
     }
     /* The detector keeps nothing of the model bytes. */
@@ -145,7 +159,7 @@ int main(int argc, char **argv) {
 
 done:
     if (det != NULL) {
-        /* Optional on the CPU path; ends the handle's life. */
+        /* Frees the GPU backend after kpbev_init_wgpu (optional on the CPU path); ends the handle. */
         (void)kpbev_release(det);
     }
     free(points);

@@ -67,8 +67,8 @@ say "ctest: every program, static and shared"
 memcheck=(valgrind --error-exitcode=1 --leak-check=full)
 say "valgrind memcheck: detect (2 frames)"
 "${memcheck[@]}" "$build/detect" "$model" "$astyx" 0 2
-say "valgrind memcheck: test_status"
-"${memcheck[@]}" "$build/test_status" "$model"
+say "valgrind memcheck: test_status (WGPU_BACKEND=gl: no adapter, the unavailable path)"
+WGPU_BACKEND=gl "${memcheck[@]}" "$build/test_status" "$model"
 say "soak: 10,000 frames through the C API"
 "$build/soak" "$model" "$astyx" 10000
 
@@ -80,7 +80,7 @@ for prog in test_status detect; do
         -fno-sanitize-recover=all -Iinclude -Iexamples/c "examples/c/$prog.c" \
         "$target/release/libkpbev_ffi.a" -lpthread -ldl -lm -o "$san/$prog"
 done
-ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 "$san/test_status" "$model"
+WGPU_BACKEND=gl ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 "$san/test_status" "$model"
 ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 "$san/detect" "$model" "$astyx" 0 2 >/dev/null
 
 say "install into $install"

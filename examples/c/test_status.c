@@ -256,11 +256,17 @@ int main(int argc, char **argv) {
     bad_caps.max_sensors = 0;
     EXPECT(kpbev_arena_size(model, len, &bad_caps, &n), KPBEV_CAPACITY_EXCEEDED);
 
-    /* KPBEV_BACKEND_UNAVAILABLE: no GPU backend in this build; the arena is not touched. */
-    det2 = det;
-    EXPECT(kpbev_init_wgpu(model, len, &caps, arena, need, &det2), KPBEV_BACKEND_UNAVAILABLE);
-    CHECK(det2 == NULL);
-    EXPECT(kpbev_model_info(det, &info), KPBEV_OK); /* still alive */
+    /* KPBEV_BACKEND_UNAVAILABLE: no usable adapter; the arena is not touched. run-tests.sh
+     * sets WGPU_BACKEND=gl, a backend this build does not compile, so that no adapter exists
+     * (the GPU path itself is tested by ffi/tests/api.rs and detect_wgpu). */
+    if (getenv("WGPU_BACKEND") != NULL && strcmp(getenv("WGPU_BACKEND"), "gl") == 0) {
+        det2 = det;
+        EXPECT(kpbev_init_wgpu(model, len, &caps, arena, need, &det2), KPBEV_BACKEND_UNAVAILABLE);
+        CHECK(det2 == NULL);
+        EXPECT(kpbev_model_info(det, &info), KPBEV_OK); /* still alive */
+    } else {
+        printf("test_status: WGPU_BACKEND is not gl: skipping the KPBEV_BACKEND_UNAVAILABLE check\n");
+    }
 
     /* KPBEV_ARENA_TOO_SMALL, which also ends the detector that was in the arena. */
     EXPECT(kpbev_init(model, len, &caps, arena, 100, &det2), KPBEV_ARENA_TOO_SMALL);

@@ -103,9 +103,12 @@ pub extern "C" fn kpbev_init(
     })
 }
 
-/// The GPU (wgpu) variant of `kpbev_init`, same arguments. There is no GPU backend in this
-/// build: after the null checks it returns `KPBEV_BACKEND_UNAVAILABLE`, sets `*out` to NULL
-/// and does not touch the arena.
+/// The GPU (wgpu) variant of `kpbev_init`, same arguments: backbone, FPN and heads run on
+/// the adapter that `WGPU_BACKEND` / `WGPU_ADAPTER_NAME` select (headless), everything else
+/// in the arena as on the CPU. The model is checked first (the statuses of `kpbev_init`);
+/// without a usable adapter (or in a build without the `wgpu` feature) it returns
+/// `KPBEV_BACKEND_UNAVAILABLE`, sets `*out` to NULL and does not touch the arena. The GPU
+/// resources live on the heap until `kpbev_release` (or a re-init of the arena) frees them.
 #[no_mangle]
 pub extern "C" fn kpbev_init_wgpu(
     model: *const u8,
@@ -118,12 +121,40 @@ pub extern "C" fn kpbev_init_wgpu(
     guard(|| unsafe {
         non_null(out)?;
         write(out, ptr::null_mut());
-        bytes(model, model_len)?;
-        read(caps)?;
+        let model = bytes(model, model_len)?;
+        let caps: Capacities = read(caps)?.into();
         non_null(arena)?;
-        let _ = arena_len;
-        Err(KPBEV_BACKEND_UNAVAILABLE)
+        kpbev_core::arena_bytes(model, &caps)?;
+        let gpu = new_gpu(model)?;
+        let h = handle::init(model, &caps, arena.cast::<u8>(), arena_len)?;
+        attach(h, gpu);
+        write(out, h);
+        Ok(())
     })
+}
+
+#[cfg(feature = "wgpu")]
+fn new_gpu(model: &[u8]) -> Result<Box<handle::Gpu>, kpbev_status> {
+    kpbev_gpu::WgpuBackbone::new(model).map(Box::new).map_err(|e| kpbev_core::Error::from(e).into())
+}
+
+#[cfg(not(feature = "wgpu"))]
+fn new_gpu(_: &[u8]) -> Result<Box<handle::Gpu>, kpbev_status> {
+    Err(KPBEV_BACKEND_UNAVAILABLE)
+}
+
+/// # Safety
+/// `h` is the live handle `handle::init` just returned.
+#[cfg(feature = "wgpu")]
+unsafe fn attach(h: *mut kpbev_detector, gpu: Box<handle::Gpu>) {
+    if let Ok(h) = unsafe { Handle::check(h) } {
+        unsafe { h.attach_gpu(gpu) };
+    }
+}
+
+#[cfg(not(feature = "wgpu"))]
+unsafe fn attach(_: *mut kpbev_detector, gpu: Box<handle::Gpu>) {
+    match *gpu {}
 }
 
 /// Stores one sweep of sensor `sensor_id` (points in the sensor frame, `n_points` of them;
@@ -221,7 +252,8 @@ pub extern "C" fn kpbev_class_name(
     })
 }
 
-/// Frees the detector's backend resources (none on the CPU) and ends the handle's life:
+/// Frees the detector's backend resources (the GPU's, after `kpbev_init_wgpu`; none on the
+/// CPU) and ends the handle's life:
 /// every later call with it returns `KPBEV_INVALID_INPUT` (a second release too). Afterwards
 /// the arena may be freed or reused. Calling it is optional on the CPU path.
 #[no_mangle]

@@ -90,6 +90,33 @@ struct Fields {
     det: Detector<'static>,
 }
 
+/// The GPU backend type a handle can own.
+#[cfg(feature = "wgpu")]
+pub type Gpu = kpbev_gpu::WgpuBackbone;
+/// No GPU backend in this build (feature `wgpu` off).
+#[cfg(not(feature = "wgpu"))]
+pub type Gpu = core::convert::Infallible;
+
+/// The GPU backends of live `kpbev_init_wgpu` handles, by handle address (both as `usize`).
+/// Kept outside the arena so that `init` never reads the arena (it may be fresh `malloc`
+/// memory) to find out whether a GPU handle lived there before. The CPU path only ever
+/// locks it (no allocation: an empty `Vec` is searched).
+#[cfg(feature = "wgpu")]
+static GPUS: std::sync::Mutex<Vec<(usize, usize)>> = std::sync::Mutex::new(Vec::new());
+
+/// Takes the GPU backend registered for the handle at `h` out of the registry.
+#[cfg(feature = "wgpu")]
+fn take_gpu(h: *const kpbev_detector) -> Option<*mut Gpu> {
+    let mut g = GPUS.lock().unwrap_or_else(|e| e.into_inner());
+    let i = g.iter().position(|&(a, _)| a == h as usize)?;
+    Some(g.swap_remove(i).1 as *mut Gpu)
+}
+
+#[cfg(not(feature = "wgpu"))]
+fn take_gpu(_: *const kpbev_detector) -> Option<*mut Gpu> {
+    None
+}
+
 /// Offset of the magic word in a handle.
 const MAGIC_AT: usize = offset_of!(kpbev_detector, f) + offset_of!(Fields, magic);
 
@@ -123,6 +150,13 @@ pub unsafe fn init(
     len: usize,
 ) -> Result<*mut kpbev_detector, kpbev_status> {
     let pad = pad(base);
+    // A GPU handle that lived here ends now: free its backend (its detector, in this arena,
+    // is never used again: the magic is cleared below and the arena zeroed or left dead).
+    if let Some(old) = take_gpu(base.wrapping_add(pad).cast::<kpbev_detector>()) {
+        // SAFETY: registered by `attach_gpu` from `Box::into_raw`, removed from the registry
+        // just now, so freed exactly once.
+        drop(unsafe { Box::from_raw(old) });
+    }
     if pad.saturating_add(MAGIC_AT).saturating_add(size_of::<u64>()) <= len {
         // SAFETY: in bounds of the caller's arena (checked) and aligned (the handle's alignment
         // at `pad` is at least a u64's, and the field's offset keeps it).
@@ -242,11 +276,34 @@ impl Handle {
         unsafe { (*addr_of!((*self.0).f.names)).get(id).map(|n| n.as_ptr()) }
     }
 
-    /// Ends the handle's life: later calls with it return `KPBEV_INVALID_INPUT`.
+    /// Hands the detector's CNN to `gpu`, which the handle owns from now on.
+    ///
+    /// # Safety
+    /// As `det_mut`; the handle owns no GPU backend yet.
+    #[cfg(feature = "wgpu")]
+    pub unsafe fn attach_gpu(self, gpu: Box<Gpu>) {
+        let raw = Box::into_raw(gpu);
+        GPUS.lock().unwrap_or_else(|e| e.into_inner()).push((self.0 as usize, raw as usize));
+        // SAFETY: `raw` is a fresh, unique heap object; the detector's `'static` borrow of it
+        // ends (clear_backbone in `kill`, or the handle's death on re-init) before the box is
+        // freed, and nothing else uses it.
+        unsafe { self.det_mut().set_backbone(&mut *raw) };
+    }
+
+    /// Ends the handle's life: later calls with it return `KPBEV_INVALID_INPUT`. Frees the
+    /// GPU backend it owns, if any.
     ///
     /// # Safety
     /// The handle is live.
     pub unsafe fn kill(self) {
-        unsafe { addr_of_mut!((*self.0).f.magic).write(0) };
+        unsafe {
+            addr_of_mut!((*self.0).f.magic).write(0);
+            if let Some(gpu) = take_gpu(self.0) {
+                self.det_mut().clear_backbone();
+                // SAFETY: made by `Box::into_raw` in `attach_gpu` and just taken out of the
+                // registry (so freed once), after the detector stopped borrowing it.
+                drop(Box::from_raw(gpu));
+            }
+        }
     }
 }

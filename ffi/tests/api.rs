@@ -121,14 +121,54 @@ fn reinit_release_and_dead_handles() {
     assert_eq!(kpbev_reset(fake), KPBEV_INVALID_INPUT);
     let odd = unsafe { zeros.as_mut_ptr().cast::<u8>().add(1) }.cast::<kpbev_detector>();
     assert_eq!(kpbev_reset(odd), KPBEV_INVALID_INPUT);
-    // The wgpu init does not touch the arena.
+    // A bad model is a model error on the wgpu path too, and the arena's detector lives on.
     let (s, mut d2) = CDet::try_new(model, &CAPS, 0, len);
     assert_eq!(s, KPBEV_OK);
     let a2 = d2.arena.as_mut_ptr().cast::<c_void>();
     let mut out2 = d2.det;
-    assert_eq!(kpbev_init_wgpu(model.as_ptr(), model.len(), &CAPS, a2, len, &mut out2), KPBEV_BACKEND_UNAVAILABLE);
+    assert_eq!(kpbev_init_wgpu(junk.as_ptr(), junk.len(), &CAPS, a2, len, &mut out2), KPBEV_INVALID_MODEL);
     assert!(out2.is_null());
     assert_eq!(d2.detect(0, &IDENTITY, 100).0, KPBEV_OK);
+}
+
+/// `kpbev_init_wgpu`: on an adapter (lavapipe in CI) the same boxes as the CPU handle; without
+/// one `KPBEV_BACKEND_UNAVAILABLE` with the arena untouched (a failure if `KPBEV_EXPECT_GPU=1`).
+#[test]
+fn wgpu_init_runs_like_the_cpu_or_is_unavailable() {
+    let (_, model) = &models()[1];
+    let len = arena_size(model, &CAPS);
+    let pts = synthetic_points();
+    let mut cpu = CDet::new(model, &CAPS);
+    let (s, mut g) = CDet::try_new(model, &CAPS, 0, len);
+    assert_eq!(s, KPBEV_OK);
+    let arena = g.arena.as_mut_ptr().cast::<c_void>();
+    let mut out = g.det;
+    let s = kpbev_init_wgpu(model.as_ptr(), model.len(), &CAPS, arena, len, &mut out);
+    if s == KPBEV_BACKEND_UNAVAILABLE {
+        assert!(std::env::var("KPBEV_EXPECT_GPU").as_deref() != Ok("1"), "KPBEV_EXPECT_GPU=1 but no adapter");
+        eprintln!("skipping the GPU half: no adapter (KPBEV_BACKEND_UNAVAILABLE)");
+        assert!(out.is_null());
+        // Not touched: the CPU detector that was in the arena still works.
+        assert_eq!(g.detect(0, &IDENTITY, 100).0, KPBEV_OK);
+        return;
+    }
+    assert_eq!(s, KPBEV_OK);
+    assert_eq!(out, g.det);
+    for d in [&mut cpu, &mut g] {
+        assert_eq!(d.push(0, 0, &IDENTITY, &IDENTITY, &pts), KPBEV_OK);
+    }
+    let (sc, bc) = cpu.detect(0, &IDENTITY, 100);
+    let (sg, bg) = g.detect(0, &IDENTITY, 100);
+    assert_eq!((sc, sg), (KPBEV_OK, KPBEV_OK));
+    assert_eq!(bc.len(), bg.len());
+    for (a, b) in bc.iter().zip(&bg) {
+        assert!((a.x - b.x).abs() < 1e-3 && (a.y - b.y).abs() < 1e-3 && (a.score - b.score).abs() < 1e-4);
+    }
+    // Re-initialising the arena frees the GPU backend of the old handle; release frees the new one's.
+    let s = kpbev_init_wgpu(model.as_ptr(), model.len(), &CAPS, arena, len, &mut out);
+    assert_eq!(s, KPBEV_OK);
+    assert_eq!(kpbev_release(g.det), KPBEV_OK);
+    assert_eq!(kpbev_release(g.det), KPBEV_INVALID_INPUT);
 }
 
 #[test]

@@ -55,7 +55,8 @@ pub struct WgpuBackbone {
     plan: Plan,
     precision: GpuPrecision,
     bufs: Vec<wgpu::Buffer>,
-    conv: wgpu::ComputePipeline,
+    /// Conv pipelines by [`conv_variant`]: (1×1 | 3×3) × (stride 1 | 2).
+    conv: [wgpu::ComputePipeline; 4],
     up: wgpu::ComputePipeline,
     /// Per op: bind group and workgroup counts (`None` for copies).
     dispatches: Vec<Option<(wgpu::BindGroup, [u32; 2])>>,
@@ -147,8 +148,11 @@ impl WgpuBackbone {
             })
             .collect();
 
-        let conv = pipeline(&gpu, "conv", &conv_source(precision));
-        let up = pipeline(&gpu, "upsample", include_str!("shaders/upsample.wgsl"));
+        let conv_src = conv_source(precision);
+        let conv = [(1, 1), (1, 2), (3, 1), (3, 2)].map(|(k, s)| {
+            pipeline(&gpu, &format!("conv{k}x{k}/s{s}"), &conv_src, &[("K", f64::from(k)), ("STRIDE", f64::from(s))])
+        });
+        let up = pipeline(&gpu, "upsample", include_str!("shaders/upsample.wgsl"), &[]);
 
         // One parameter block per op, and its bind group.
         let max_groups = gpu.device.limits().max_compute_workgroups_per_dimension;
@@ -171,11 +175,11 @@ impl WgpuBackbone {
                 size: NonZeroU64::new(PARAM_BYTES),
             });
             let group = match *op {
-                Op::Conv { src, dst, .. } => {
+                Op::Conv { src, dst, layer, stride, .. } => {
                     let (s, d) = (&bufs[src.buf.index()], &bufs[dst.buf.index()]);
                     Some(bind(
                         &gpu,
-                        &conv,
+                        &conv[conv_variant(layer.k, stride)],
                         &[(0, param), (1, whole(s)), (2, whole(&weights)), (3, whole(&biases)), (4, whole(d))],
                     ))
                 }
@@ -330,7 +334,10 @@ impl WgpuBackbone {
                     });
                     let mut pass =
                         enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: None, timestamp_writes: writes });
-                    pass.set_pipeline(if matches!(op, Op::Conv { .. }) { &self.conv } else { &self.up });
+                    pass.set_pipeline(match op {
+                        Op::Conv { layer, stride, .. } => &self.conv[conv_variant(layer.k, *stride)],
+                        _ => &self.up,
+                    });
                     pass.set_bind_group(0, group, &[]);
                     pass.dispatch_workgroups(*x, *y, 1);
                 }
@@ -451,7 +458,12 @@ pub fn conv_source(p: GpuPrecision) -> String {
     format!("{head}{}", include_str!("shaders/conv.wgsl"))
 }
 
-fn pipeline(gpu: &Gpu, label: &str, source: &str) -> wgpu::ComputePipeline {
+/// Index of the conv pipeline for kernel size `k` (1 or 3) and `stride` (1 or 2).
+fn conv_variant(k: usize, stride: usize) -> usize {
+    usize::from(k == 3) * 2 + usize::from(stride == 2)
+}
+
+fn pipeline(gpu: &Gpu, label: &str, source: &str, constants: &[(&str, f64)]) -> wgpu::ComputePipeline {
     let module = gpu.device.create_shader_module(wgpu::ShaderModuleDescriptor {
         label: Some(label),
         source: wgpu::ShaderSource::Wgsl(source.into()),
@@ -461,7 +473,8 @@ fn pipeline(gpu: &Gpu, label: &str, source: &str) -> wgpu::ComputePipeline {
         layout: None,
         module: &module,
         entry_point: Some("main"),
-        compilation_options: Default::default(),
+        // Every workgroup array element is written before it is read.
+        compilation_options: wgpu::PipelineCompilationOptions { constants, zero_initialize_workgroup_memory: false },
         cache: None,
     })
 }

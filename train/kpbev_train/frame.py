@@ -71,9 +71,10 @@ class Frame:
 
 
 def aggregate(cfg: Config, sensors: list[list[Sweep]], t_ref_us: int = 0, ego_to_world_ref=IDENTITY,
-              sweeps_per_sensor: int | None = None) -> Frame:
+              sweeps_per_sensor: int | None = None, crop: bool = True) -> Frame:
     """`sensors[s]` lists sensor s's sweeps in push order (oldest first); the newest
-    `sweeps_per_sensor` are kept, as the core's rings do."""
+    `sweeps_per_sensor` are kept, as the core's rings do. With `crop=False` points outside the
+    grid are kept (for augmentation before `from_raw` crops)."""
     g = cfg.grid
     x_min, x_max = np.float32(g["x_min"]), np.float32(g["x_max"])
     y_min, y_max = np.float32(g["y_min"]), np.float32(g["y_max"])
@@ -99,7 +100,10 @@ def aggregate(cfg: Config, sensors: list[list[Sweep]], t_ref_us: int = 0, ego_to
             y = p[:, 1].astype(np.float64)
             qx = (m[0][0] * x + m[0][1] * y + m[0][2] * 0.0 + m[0][3]).astype(np.float32)
             qy = (m[1][0] * x + m[1][1] * y + m[1][2] * 0.0 + m[1][3]).astype(np.float32)
-            inside = (qx >= x_min) & (qx < x_max) & (qy >= y_min) & (qy < y_max)
+            if crop:
+                inside = (qx >= x_min) & (qx < x_max) & (qy >= y_min) & (qy < y_max)
+            else:
+                inside = np.ones(qx.shape, bool)
             outside += int((~inside).sum())
             qx, qy, p = qx[inside], qy[inside], p[inside]
             pos_l.append(np.stack([qx, qy], axis=1))
@@ -109,6 +113,22 @@ def aggregate(cfg: Config, sensors: list[list[Sweep]], t_ref_us: int = 0, ego_to
     feat = ((raw - mean) / std).astype(np.float32)
     return Frame(pos=pos.astype(np.float32), feat=feat, raw=raw.astype(np.float32),
                  dropped_outside=outside, dropped_nonfinite=nonfinite)
+
+
+def from_raw(cfg: Config, raw: np.ndarray) -> Frame:
+    """A frame of points already in the reference frame, `raw [n, 5]` = `[x, y, v_r, rcs, dt]`
+    (an uncropped, possibly augmented `aggregate`): cropped to the grid and normalised as
+    `aggregate` does, so `from_raw(cfg, aggregate(..., crop=False).raw)` equals `aggregate(...)`."""
+    g = cfg.grid
+    raw = np.asarray(raw, dtype=np.float32).reshape(-1, 5)
+    qx, qy = raw[:, 0], raw[:, 1]
+    inside = ((qx >= np.float32(g["x_min"])) & (qx < np.float32(g["x_max"]))
+              & (qy >= np.float32(g["y_min"])) & (qy < np.float32(g["y_max"])))
+    raw = raw[inside]
+    mean = np.asarray(cfg.feature_mean, dtype=np.float32)
+    std = np.asarray(cfg.feature_std, dtype=np.float32)
+    feat = ((raw - mean) / std).astype(np.float32)
+    return Frame(pos=np.ascontiguousarray(raw[:, :2]), feat=feat, raw=raw, dropped_outside=int((~inside).sum()))
 
 
 def single_sweep(cfg: Config, points: np.ndarray) -> Frame:

@@ -1,4 +1,4 @@
-"""Training on Astyx HiRes2019 (SPEC 8; issue 3 items 3 and 7): targets, focal + smooth-L1,
+"""Training on Astyx HiRes2019 or nuScenes (SPEC 8; issue 3 items 2, 3 and 7): targets, focal + smooth-L1,
 AdamW with a one-cycle schedule, augmentation (flip y, rotation +-22.5 deg about the ego origin,
 scale 0.95-1.05, points and boxes together), tqdm progress, a CSV log, a checkpoint per epoch
 and `--resume`; seeded and deterministic on the CPU; CUDA when present; DistributedDataParallel
@@ -6,13 +6,20 @@ when launched by `torchrun` (gloo on the CPU, NCCL on CUDA). Exports the model f
 
     cd train && ../.venv/bin/python -m kpbev_train.train --preset kpbev-ms --compact \\
         --epochs 3 --out ../out/kpbev-ms --export ../models/astyx-kpbev-ms.safetensors
+    ../.venv/bin/python -m kpbev_train.train --dataset nuscenes --dataroot DIR --version v1.0-mini ...
 
-Split (the issue's): train = frames 000000-000319, val = 000320-000399."""
+Astyx split (the issue's): train = frames 000000-000319, val = 000320-000399. nuScenes: the
+devkit's scene split (`data/nuscenes.py` `scene_split`), on the nuScenes grid (-60..60 m).
+
+A sample is `(points, boxes)`: Astyx points `[n, 4]` in the sensor frame (one sweep, dt = 0);
+nuScenes points `[n, 5]` = the raw features `[x, y, v_r, rcs, dt]` of all sweeps already in
+the reference ego frame (`aggregate(..., crop=False)`), cropped after augmentation."""
 
 from __future__ import annotations
 
 import argparse
 import csv
+import hashlib
 import json
 import math
 import os
@@ -25,7 +32,8 @@ import torch
 from . import export as export_mod
 from .config import Config, preset
 from .data import astyx
-from .frame import single_sweep
+from .data import nuscenes as nusc_data
+from .frame import from_raw, single_sweep
 from .loss import detection_loss
 from .model import KpbevNet
 from .targets import raw_targets, targets
@@ -45,6 +53,25 @@ def load_astyx(root: Path, frames, cfg: Config) -> list:
                 boxes.append([cfg.classes.index(name), b.x, b.y, b.yaw, b.length, b.width])
         out.append((pts, np.asarray(boxes, np.float64).reshape(-1, 6)))
     return out
+
+
+def load_nuscenes(nusc, tokens, cfg: Config, filters: str = "default") -> list:
+    """`[(raw points [n, 5] in the reference ego frame, boxes [m, 6])]` of the sample `tokens`.
+    Points that no augmentation can bring into the grid (farther than its corners / 0.95) are
+    dropped here; the rest are cropped by `to_frame`."""
+    g = cfg.grid
+    reach = max(math.hypot(x, y) for x in (g["x_min"], g["x_max"]) for y in (g["y_min"], g["y_max"])) / 0.95 + 1.0
+    out = []
+    for tok in tokens:
+        kf = nusc_data.keyframe(nusc, tok, cfg.classes, filters)
+        raw = nusc_data.frame(cfg, kf, crop=False).raw
+        out.append((raw[np.hypot(raw[:, 0], raw[:, 1]) <= reach], kf.boxes))
+    return out
+
+
+def to_frame(cfg: Config, points: np.ndarray):
+    """The network input of a sample's points (see the module docs for the two layouts)."""
+    return single_sweep(cfg, points) if points.shape[1] == 4 else from_raw(cfg, points)
 
 
 def augment(points: np.ndarray, boxes: np.ndarray, rng: np.random.Generator):
@@ -72,7 +99,7 @@ def augment(points: np.ndarray, boxes: np.ndarray, rng: np.random.Generator):
 def fit_statistics(cfg: Config, data: list) -> None:
     """Feature mean/std over the training points in the grid, and regression statistics over the
     positive head cells, written into `cfg` (so the exported file carries them)."""
-    frames = [single_sweep(cfg, p) for p, _ in data]
+    frames = [to_frame(cfg, p) for p, _ in data]
     raw = np.concatenate([f.raw for f in frames], 0).astype(np.float64)
     mean, std = raw.mean(0), raw.std(0)
     std = np.where(std < 1e-6, 1.0, std)
@@ -93,7 +120,7 @@ def fit_statistics(cfg: Config, data: list) -> None:
 def make_batch(cfg: Config, samples: list, device) -> tuple:
     frames, cls_t, reg_t, pos_t = [], [], [], []
     for pts, boxes in samples:
-        frames.append(single_sweep(cfg, pts))
+        frames.append(to_frame(cfg, pts))
         c, r, p = targets(cfg, boxes)
         cls_t.append(c)
         reg_t.append(r)
@@ -137,17 +164,29 @@ def evaluate_loss(net, cfg, data, batch_size, device, limit=None) -> float:
     return tot / max(n, 1)
 
 
+def param_digest(net) -> str:
+    """SHA-256 of every parameter's bytes (DDP ranks must agree after each step)."""
+    h = hashlib.sha256()
+    for _, p in net.named_parameters():
+        h.update(p.detach().cpu().numpy().tobytes())
+    return h.hexdigest()
+
+
 def parse_range(s: str) -> range:
     a, b = s.split("..")
     return range(int(a), int(b))
 
 
 def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(description="train a kpbev preset on Astyx HiRes2019")
+    ap = argparse.ArgumentParser(description="train a kpbev preset on Astyx HiRes2019 or nuScenes")
     ap.add_argument("--preset", default="kpbev-ms")
     ap.add_argument("--compact", action="store_true", help="the compact backbone (basic blocks)")
-    ap.add_argument("--reduced", action="store_true", help="the reduced grid of the tests (x 0..48, y -24..24)")
+    ap.add_argument("--reduced", action="store_true",
+                    help="the reduced grid of the tests (Astyx x 0..48, y -24..24; nuScenes -24..24 both ways)")
+    ap.add_argument("--dataset", default="astyx", choices=["astyx", "nuscenes"])
     ap.add_argument("--astyx", type=Path, default=None)
+    ap.add_argument("--dataroot", type=Path, default=None, help="nuScenes root (with <version>/*.json)")
+    ap.add_argument("--version", default="v1.0-mini", help="nuScenes version")
     ap.add_argument("--train-frames", default="0..320")
     ap.add_argument("--val-frames", default="320..400")
     ap.add_argument("--epochs", type=int, default=10)
@@ -176,17 +215,33 @@ def main(argv=None) -> None:
     torch.manual_seed(a.seed)
     if device.type == "cpu":
         torch.use_deterministic_algorithms(True, warn_only=True)
-    root = a.astyx or astyx.default_root()
-    if root is None:
-        raise SystemExit("the Astyx dataset is absent (set KPBEV_DATASETS or pass --astyx)")
+    split = {}
+    if a.dataset == "astyx":
+        root = a.astyx or astyx.default_root()
+        if root is None:
+            raise SystemExit("the Astyx dataset is absent (set KPBEV_DATASETS or pass --astyx)")
+    elif a.dataroot is None:
+        raise SystemExit("--dataset nuscenes needs --dataroot DIR")
     a.out.mkdir(parents=True, exist_ok=True)
     ckpt_path = a.out / "checkpoint.pt"
 
-    cfg = preset(a.preset, "astyx", compact=a.compact)
-    if a.reduced:
-        cfg.grid.update({"x_max": 48.0, "y_min": -24.0, "y_max": 24.0})
-    train_data = load_astyx(root, parse_range(a.train_frames), cfg)
-    val_data = load_astyx(root, parse_range(a.val_frames), cfg)
+    cfg = preset(a.preset, a.dataset, compact=a.compact)
+    if a.dataset == "astyx":
+        if a.reduced:
+            cfg.grid.update({"x_max": 48.0, "y_min": -24.0, "y_max": 24.0})
+        train_data = load_astyx(root, parse_range(a.train_frames), cfg)
+        val_data = load_astyx(root, parse_range(a.val_frames), cfg)
+    else:
+        if a.reduced:
+            cfg.grid.update({"x_min": -24.0, "x_max": 24.0, "y_min": -24.0, "y_max": 24.0})
+        nusc = nusc_data.open_dataset(a.dataroot, a.version)
+        tr, va, how = nusc_data.scene_split(nusc, a.version)
+        split = {"train_scenes": tr, "val_scenes": va, "split": how}
+        tokens = lambda scenes: [t for sc in scenes for t in nusc_data.scene_samples(nusc, sc)]  # noqa: E731
+        train_data = load_nuscenes(nusc, tokens(tr), cfg)
+        val_data = load_nuscenes(nusc, tokens(va), cfg)
+        if rank == 0:
+            print(f"nuScenes {a.version}: {how}; {len(train_data)} train / {len(val_data)} val samples", flush=True)
     start_epoch = 0
     ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False) if a.resume and ckpt_path.exists() else None
     if ckpt is not None:
@@ -216,6 +271,7 @@ def main(argv=None) -> None:
     if new_log and rank == 0:
         writer.writerow(["epoch", "step", "loss", "cls", "reg", "lr", "elapsed_s", "val_loss"])
     t_start = time.time()
+    sync = []  # under DDP, per step: this rank's samples, its loss and its parameters' digest
     for epoch in range(start_epoch, a.epochs):
         rng = np.random.default_rng([a.seed, epoch])
         order = rng.permutation(len(train_data))[: per_rank * world]
@@ -238,6 +294,9 @@ def main(argv=None) -> None:
             opt.step()
             sched.step()
             vals = {k: float(v.detach()) for k, v in losses.items()}
+            if world > 1:
+                sync.append({"epoch": epoch, "step": s, "samples": [int(j) for j in idx], "loss": vals["loss"],
+                             "params_sha256": param_digest(net)})
             bar.set_postfix(loss=f"{vals['loss']:.3f}")
             if rank == 0:
                 writer.writerow([epoch, s, f"{vals['loss']:.5f}", f"{vals['cls']:.5f}", f"{vals['reg']:.5f}",
@@ -254,8 +313,11 @@ def main(argv=None) -> None:
             (a.out / "summary.json").write_text(json.dumps(
                 {"preset": a.preset, "compact": a.compact, "epochs_done": epoch + 1, "epochs": a.epochs,
                  "last_epoch_s": epoch_s, "wall_s": time.time() - t_start, "val_loss": val,
-                 "threads": torch.get_num_threads(), "device": str(device), "world": world}, indent=1))
+                 "threads": torch.get_num_threads(), "device": str(device), "world": world,
+                 "dataset": a.dataset, **split}, indent=1))
     log.close()
+    if world > 1:
+        (a.out / f"sync.rank{rank}.json").write_text(json.dumps(sync, indent=1))
     if rank == 0 and a.export:
         net.eval()
         export_mod.export(net.cpu(), a.export, a.export_dtype)

@@ -15,21 +15,30 @@ from kpbev_train.frame import single_sweep
 def test_regeneration_is_deterministic(repo, astyx_root, tmp_path):
     """Byte for byte on the machine that wrote them (this one and CI's). The weights are pure
     numpy (PCG64, f16 rounding) and always identical; the stage outputs come from torch's CPU
-    kernels, whose summation order may differ on another instruction set: there, equal names,
-    shapes and box counts and values within 1e-6 relative are accepted, with a warning."""
+    kernels, whose summation order may differ on another instruction set (AVX2 vs AVX-512: up
+    to 2.7e-6 seen in kpbev-ms's render.0 on an AMD EPYC): there a second regeneration must
+    equal the first byte for byte, and against the shipped files equal names, shapes and box
+    counts and values within the Rust parity bound, |a - b| <= 1e-4 max(1, |b|), are accepted
+    with a warning (measured there: 5.3e-5 in kpbev-ms's fpn.level.1, grown from render.0)."""
     import warnings
 
     shipped = repo / "tests" / "golden"
     old = json.loads((shipped / "index.json").read_text())
     idx = golden.generate(tmp_path, astyx_root, old["frame"])
     names = sorted(p.name for p in shipped.iterdir() if p.suffix in (".safetensors", ".json"))
-    assert names == sorted(p.name for p in tmp_path.iterdir())
+    assert names == sorted(p.name for p in tmp_path.iterdir() if p.is_file())
     for name, digest in old["sha256"].items():
         assert hashlib.sha256((shipped / name).read_bytes()).hexdigest() == digest, f"{name}: not the indexed file"
+    again = None
     for name in names:
         new, ref = (tmp_path / name).read_bytes(), (shipped / name).read_bytes()
         if new == ref:
             continue
+        if again is None:
+            again = tmp_path / "again"
+            again.mkdir()
+            golden.generate(again, astyx_root, old["frame"])
+        assert (again / name).read_bytes() == new, f"{name}: two regenerations on this machine differ"
         assert not name.endswith(".model.safetensors"), f"{name} (the weights) differs when regenerated"
         if name == "index.json":
             continue
@@ -39,7 +48,10 @@ def test_regeneration_is_deterministic(repo, astyx_root, tmp_path):
         assert sorted(a) == sorted(b)
         assert json.loads(ma["golden.index"])["boxes"] == json.loads(mb["golden.index"])["boxes"]
         for k in a:
-            np.testing.assert_allclose(a[k], b[k], rtol=1e-6, atol=1e-6, err_msg=f"{name}: {k}")
+            x, y = np.asarray(a[k], np.float64), np.asarray(b[k], np.float64)
+            assert x.shape == y.shape, f"{name}: {k} shape"
+            scaled = float((np.abs(x - y) / np.maximum(1.0, np.abs(y))).max(initial=0.0))
+            assert scaled <= 1e-4, f"{name}: {k} differs by {scaled:.2e} scaled"
     assert idx["summary"] == old["summary"]
     assert all(v["boxes"] >= 20 for v in idx["summary"].values())
     total = sum(p.stat().st_size for p in shipped.iterdir())

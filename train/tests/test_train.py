@@ -46,7 +46,10 @@ def test_loss_falls_on_a_fixed_mini_batch(astyx_root):
 
 
 def test_ddp_two_cpu_processes(repo, astyx_root, tmp_path):
-    """torchrun with 2 gloo processes on the CPU: one step each, rank 0 logs, checkpoints and exports."""
+    """torchrun with 2 gloo processes on the CPU: two steps each on different frames, rank 0 logs,
+    checkpoints and exports; after every step both ranks hold the same parameters (DDP averaged
+    the gradients), though their own losses differ."""
+    import json
     import os
     import subprocess
     import sys
@@ -64,6 +67,12 @@ def test_ddp_two_cpu_processes(repo, astyx_root, tmp_path):
     assert rows[0].startswith("epoch,step,loss") and len(rows) == 1 + 2 + 1  # 4 frames / 2 ranks / batch 1
     net = export.load(tmp_path / "m.safetensors")
     assert net.cfg.grid["x_max"] == 48.0
+    r0, r1 = (json.loads((tmp_path / "run" / f"sync.rank{r}.json").read_text()) for r in (0, 1))
+    assert len(r0) == len(r1) == 2
+    assert not {j for st in r0 for j in st["samples"]} & {j for st in r1 for j in st["samples"]}
+    assert all(a["loss"] != b["loss"] for a, b in zip(r0, r1))
+    assert [st["params_sha256"] for st in r0] == [st["params_sha256"] for st in r1]
+    assert r0[0]["params_sha256"] != r0[1]["params_sha256"]
 
 
 def test_training_is_deterministic_on_the_cpu(astyx_root):

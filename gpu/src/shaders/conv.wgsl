@@ -7,7 +7,9 @@
 // inside the 16 KiB of `Limits::default()`. Every output is written by exactly one
 // invocation in a fixed summation order, so results are the same run to run.
 //
-// WT is the weight type: f32, or f16 (with `enable f16;`), always accumulated in f32.
+// WT is the weight type: f32, or f16 (with `enable f16;`), always accumulated in f32. K and
+// STRIDE are pipeline constants: one pipeline per (kernel size, stride), so the tap loops
+// have fixed trip counts.
 
 struct Params {
     c_in: u32, c_out: u32, h: u32, w: u32,
@@ -15,6 +17,9 @@ struct Params {
     src_off: u32, dst_off: u32, w_off: u32, b_off: u32,
     flags: u32, tiles_x: u32, pad0: u32, pad1: u32,
 }
+
+override K: u32 = 3u;
+override STRIDE: u32 = 1u;
 
 const TILE: u32 = 8u;
 const CO: u32 = 8u;
@@ -42,10 +47,10 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
     let ly = li / TILE;
     let ox = tx * TILE + lx;
     let oy = ty * TILE + ly;
-    let kk = p.k * p.k;
-    let pw = (TILE - 1u) * p.stride + p.k;
-    let iy0 = i32(ty * TILE * p.stride) - i32(p.k / 2u);
-    let ix0 = i32(tx * TILE * p.stride) - i32(p.k / 2u);
+    let kk = K * K;
+    let pw = (TILE - 1u) * STRIDE + K;
+    let iy0 = i32(ty * TILE * STRIDE) - i32(K / 2u);
+    let ix0 = i32(tx * TILE * STRIDE) - i32(K / 2u);
     let plane = p.h * p.w;
 
     var acc = array<f32, 8>(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
@@ -79,10 +84,10 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
         workgroupBarrier();
         let cn = min(CI, p.c_in - ci0);
         for (var c = 0u; c < cn; c++) {
-            for (var ky = 0u; ky < p.k; ky++) {
-                for (var kx = 0u; kx < p.k; kx++) {
-                    let xv = xs[(c * PATCH + ly * p.stride + ky) * PATCH + lx * p.stride + kx];
-                    let t = ky * p.k + kx;
+            for (var ky = 0u; ky < K; ky++) {
+                for (var kx = 0u; kx < K; kx++) {
+                    let xv = xs[(c * PATCH + ly * STRIDE + ky) * PATCH + lx * STRIDE + kx];
+                    let t = ky * K + kx;
                     for (var co = 0u; co < CO; co++) {
                         acc[co] = acc[co] + xv * ws[(co * CI + c) * 9u + t];
                     }
