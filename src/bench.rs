@@ -7,9 +7,11 @@
 use std::path::Path;
 use std::time::Instant;
 
-use kpbev_core::{arena_bytes, Backbone, Capacities, Config, Detection, Detector, Error, Grids, Pose, StageTimes};
-use kpbev_gpu::plan::Op;
-use kpbev_gpu::{GpuTimes, WgpuBackbone};
+use kpbev_core::{arena_bytes, Capacities, Detection, Detector, Pose, StageTimes};
+#[cfg(feature = "gpu")]
+use kpbev_core::{Backbone, Config, Error, Grids};
+#[cfg(feature = "gpu")]
+use kpbev_gpu::{plan::Op, GpuTimes, WgpuBackbone};
 
 use crate::astyx;
 use crate::demo::{percentile, Mono};
@@ -25,6 +27,7 @@ pub enum Backend {
 type StageOf = dyn Fn(&StageTimes) -> u64;
 
 /// Picks one host-side phase out of [`GpuTimes`].
+#[cfg(feature = "gpu")]
 type PhaseOf = dyn Fn(&GpuTimes) -> u64;
 
 fn ms_stats(v: &mut [f64]) -> (f64, f64, f64) {
@@ -33,11 +36,13 @@ fn ms_stats(v: &mut [f64]) -> (f64, f64, f64) {
 }
 
 /// The GPU backend, keeping each frame's timings.
+#[cfg(feature = "gpu")]
 struct Timed<'g> {
     g: &'g mut WgpuBackbone,
     log: Vec<GpuTimes>,
 }
 
+#[cfg(feature = "gpu")]
 impl Backbone for Timed<'_> {
     fn forward(&mut self, cfg: &Config, grids: Grids<'_>, cls: &mut [f32], reg: &mut [f32]) -> Result<(), Error> {
         self.g.forward(cfg, grids, cls, reg)?;
@@ -56,52 +61,66 @@ pub fn bench(
 ) -> Result<String, String> {
     let caps = Capacities { max_sensors: 1, sweeps_per_sensor: 1, max_points_per_sweep: 16_384, max_detections: 500 };
     let need = arena_bytes(model, &caps).map_err(|e| e.to_string())?;
-    let mut gpu = match backend {
-        Backend::Wgpu => {
-            let mut g = WgpuBackbone::new(model).map_err(|e| e.to_string())?;
-            g.set_profiling(true);
-            Some(g)
-        }
-        Backend::Cpu => None,
-    };
-    let mut head = String::new();
-    if let Some(g) = &gpu {
-        head = format!(
-            "backend wgpu: {}, weights {:?}, timestamps {}\n",
-            kpbev_gpu::describe(&g.adapter_info()),
-            g.precision(),
-            if g.has_timestamps() { "yes" } else { "no (per-op times absent)" }
-        );
-    }
-    let plan = gpu.as_ref().map(|g| g.plan().clone());
+    let pts: Vec<_> =
+        frames.map(|id| astyx::read_points(root, id).map_err(|e| e.to_string())).collect::<Result<_, _>>()?;
     let mut arena = vec![0u8; need];
     let clock = Mono(Instant::now());
     let mut det = Detector::new(model, &caps, &mut arena).map_err(|e| e.to_string())?;
     det.set_clock(&clock);
-    let pts: Vec<_> =
-        frames.map(|id| astyx::read_points(root, id).map_err(|e| e.to_string())).collect::<Result<_, _>>()?;
-    let mut out = vec![Detection::default(); caps.max_detections as usize];
-    let mut times: Vec<StageTimes> = Vec::new();
-    let mut timed = gpu.as_mut().map(|g| Timed { g, log: Vec::new() });
-    if let Some(tb) = timed.as_mut() {
-        det.set_backbone(tb);
+    match backend {
+        Backend::Cpu => {
+            let times = run_frames(&mut det, &pts, repeat, caps.max_detections)?;
+            Ok(stage_table(&times, need, "one thread"))
+        }
+        #[cfg(feature = "gpu")]
+        Backend::Wgpu => {
+            let mut g = WgpuBackbone::new(model).map_err(|e| e.to_string())?;
+            g.set_profiling(true);
+            let head = format!(
+                "backend wgpu: {}, weights {:?}, timestamps {}\n",
+                kpbev_gpu::describe(&g.adapter_info()),
+                g.precision(),
+                if g.has_timestamps() { "yes" } else { "no (per-op times absent)" }
+            );
+            let ops = g.plan().ops.clone();
+            let mut timed = Timed { g: &mut g, log: Vec::new() };
+            det.set_backbone(&mut timed);
+            let times = run_frames(&mut det, &pts, repeat, caps.max_detections)?;
+            let log = timed.log;
+            Ok(format!("{head}{}{}", stage_table(&times, need, "CPU stages on one thread"), gpu_table(&ops, &log)))
+        }
+        #[cfg(not(feature = "gpu"))]
+        Backend::Wgpu => Err("this kpbev was built without the `gpu` feature".into()),
     }
+}
+
+/// Every frame `repeat` times, one `detect` each (reset between frames); the stage times.
+fn run_frames(
+    det: &mut Detector<'_>,
+    pts: &[Vec<kpbev_core::RadarPoint>],
+    repeat: u32,
+    max_detections: u32,
+) -> Result<Vec<StageTimes>, String> {
+    let mut out = vec![Detection::default(); max_detections as usize];
+    let mut times = Vec::new();
     for _ in 0..repeat {
-        for p in &pts {
+        for p in pts {
             det.reset();
             det.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, p).map_err(|e| e.to_string())?;
             det.detect(0, &Pose::IDENTITY, &mut out).map_err(|e| e.to_string())?;
             times.push(*det.stage_times());
         }
     }
-    let gtimes = timed.map(|t| t.log).unwrap_or_default();
+    Ok(times)
+}
 
+/// p50 / p99 / max of every stage.
+fn stage_table(times: &[StageTimes], arena: usize, threads: &str) -> String {
     let stat = |f: &StageOf| {
         let mut v: Vec<f64> = times.iter().map(|t| f(t) as f64 / 1e6).collect();
         ms_stats(&mut v)
     };
-    let threads = if backend == Backend::Cpu { "one thread" } else { "CPU stages on one thread" };
-    let mut t = format!("{head}{} frames, arena {} bytes, {threads}\n", times.len(), need);
+    let mut t = format!("{} frames, arena {arena} bytes, {threads}\n", times.len());
     t.push_str(&format!("{:<16} {:>10} {:>10} {:>10}\n", "stage (ms)", "p50", "p99", "max"));
     let rows: [(&str, &StageOf); 10] = [
         ("aggregation", &|t| t.aggregation_ns),
@@ -119,13 +138,11 @@ pub fn bench(
         let (p50, p99, max) = stat(f);
         t.push_str(&format!("{name:<16} {p50:>10.3} {p99:>10.3} {max:>10.3}\n"));
     }
-    if let (Some(plan), false) = (plan, gtimes.is_empty()) {
-        t.push_str(&gpu_table(&plan.ops, &gtimes));
-    }
-    Ok(t)
+    t
 }
 
 /// Host-side GPU phases and per-op GPU times (p50 over `samples`).
+#[cfg(feature = "gpu")]
 fn gpu_table(ops: &[Op], samples: &[GpuTimes]) -> String {
     let mut t = String::new();
     let phase = |f: &PhaseOf| {

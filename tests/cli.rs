@@ -186,3 +186,29 @@ fn demo_prints_its_summary_and_picture() {
     assert_eq!(out.contains("RANDOM"), !shipped.exists(), "{out}");
     assert!(d.join("bev-000320.png").is_file());
 }
+
+/// `kpbev bench --backend wgpu`: the GPU phases and per-dispatch table on an adapter; a clear
+/// error when none can exist (`WGPU_BACKEND=gl`, a backend this build lacks).
+#[cfg(feature = "gpu")]
+#[test]
+fn bench_on_the_wgpu_backend() {
+    let Some(root) = kpbev::astyx::default_root() else {
+        eprintln!("skipping: the Astyx dataset is absent");
+        return;
+    };
+    let m = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/model-v1.safetensors");
+    let args = ["bench", "--model", m, "--astyx", s(&root), "--frames", "320..322", "--backend", "wgpu"];
+    let out = Command::new(env!("CARGO_BIN_EXE_kpbev")).args(args).env("WGPU_BACKEND", "gl").output().unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no GPU adapter"), "{out:?}");
+    let (ok, out, err) = kpbev(&args);
+    if !ok && err.contains("no GPU adapter") && std::env::var("KPBEV_EXPECT_GPU").as_deref() != Ok("1") {
+        eprintln!("skipping the GPU half: {err}");
+        return;
+    }
+    assert!(ok, "{err}");
+    assert!(out.starts_with("backend wgpu: "), "{out}");
+    for row in ["backbone+fpn", "upload grids", "execute+wait", "readback"] {
+        assert!(out.lines().any(|l| l.starts_with(row)), "{row} missing in {out}");
+    }
+}

@@ -110,6 +110,33 @@ fn gpu_matches_cpu_f16() {
     }
 }
 
+/// Without `SHADER_F16` an f16 model runs on widened f32 weights: forced here, it must still
+/// match the core's f16 path (the same f16-rounded weights) within the f16 bound.
+#[test]
+fn f16_model_without_shader_f16_falls_back_to_f32() {
+    let Some(frames) = astyx_frames(200..201) else { return };
+    let caps = caps(1);
+    let m = model(&reduced_config(Preset::KpPillarsBevMs), 1, Dtype::F16);
+    if gpu(&m).is_none() {
+        return;
+    }
+    let file = ModelFile::parse(&m).unwrap();
+    let adapter = kpbev_gpu::select_adapter().unwrap();
+    let mut g = WgpuBackbone::on_adapter_with(&file, adapter, false).unwrap();
+    assert_eq!(g.precision(), GpuPrecision::F32);
+    let mut cpu = detector(&m, &caps);
+    let mut arena = Vec::new();
+    let mut dev = local(&m, &caps, &mut arena);
+    dev.set_backbone(&mut g);
+    let (mut oc, mut og) = (out_buf(&caps), out_buf(&caps));
+    let (cc, rc, nc) = run(&mut cpu, &frames[0], &mut oc);
+    let (cg, rg, ng) = run(&mut dev, &frames[0], &mut og);
+    let (wc, wr) = (worst(&cg, &cc), worst(&rg, &rc));
+    eprintln!("f16 model, f32 fallback: cls {wc:.2e}, reg {wr:.2e}, {nc} boxes");
+    assert!(wc <= 1e-2 && wr <= 1e-2, "fallback off by {wc:e} / {wr:e}");
+    same_boxes("f32 fallback", &og[..ng], &oc[..nc]);
+}
+
 #[test]
 fn gpu_rejects_another_models_frames_and_keeps_the_detector() {
     let Some(frames) = astyx_frames(200..201) else { return };

@@ -14,6 +14,7 @@ mod core_zero_heap;
 mod eval_devkit;
 mod fuzz_regressions;
 mod golden_parity;
+#[cfg(feature = "gpu")]
 mod gpu_backend;
 mod hand_cases;
 mod model_format;

@@ -95,13 +95,23 @@ impl WgpuBackbone {
 
     /// Builds the backend of a parsed model on `adapter`.
     pub fn on_adapter(file: &ModelFile<'_>, adapter: wgpu::Adapter) -> Result<WgpuBackbone, GpuError> {
+        WgpuBackbone::on_adapter_with(file, adapter, true)
+    }
+
+    /// As [`WgpuBackbone::on_adapter`]; with `shader_f16` false an f16 model runs widened f32
+    /// weights even where the adapter has `SHADER_F16` (the fallback path, testable anywhere).
+    pub fn on_adapter_with(
+        file: &ModelFile<'_>,
+        adapter: wgpu::Adapter,
+        shader_f16: bool,
+    ) -> Result<WgpuBackbone, GpuError> {
         let cfg = *file.config();
         let plan = plan(&cfg)?;
         let sizes = file.weight_sizes()?;
         let mut biases = vec![0f32; sizes.biases.max(1)];
         let f16_model = file.dtype() == WeightDtype::F16;
         let largest = plan.sizes.iter().map(|&n| 4 * n as u64).chain([4 * sizes.weights as u64]).max().unwrap_or(4);
-        let gpu = adapter::open(adapter, f16_model, largest)?;
+        let gpu = adapter::open(adapter, f16_model && shader_f16, largest)?;
         let errors = Arc::new(Mutex::new(Vec::new()));
         let sink = errors.clone();
         gpu.device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {

@@ -4,9 +4,9 @@
 //! decoding, NMS) in its arena; this crate plugs in through `kpbev_core::Backbone`:
 //!
 //! ```no_run
-//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! # fn main() -> Result<(), kpbev_gpu::GpuError> {
 //! # let model: Vec<u8> = Vec::new();
-//! # let caps = kpbev_core::Capacities::default();
+//! let caps = kpbev_core::Capacities { max_sensors: 5, sweeps_per_sensor: 5, max_points_per_sweep: 128, max_detections: 500 };
 //! let mut gpu = kpbev_gpu::WgpuBackbone::new(&model)?; // WGPU_BACKEND, WGPU_ADAPTER_NAME
 //! let mut arena = vec![0u8; kpbev_core::arena_bytes(&model, &caps)?];
 //! let mut det = kpbev_core::Detector::new(&model, &caps, &mut arena)?;
