@@ -13,6 +13,7 @@ pub mod model_file;
 pub mod nuscenes;
 pub mod nuscenes_run;
 pub mod pcd;
+pub mod peak;
 pub mod render;
 pub mod results;
 pub mod rng;

@@ -11,6 +11,8 @@ pub trait Elem: Pod + Default + Send + Sync + 'static {
     fn from_f32(v: f32) -> Self;
     /// The grids as a backend sees them.
     fn grids(g: [&[Self]; 4]) -> crate::backbone::Grids<'_>;
+    /// `x` itself when the type is f32 (the fast conv reads f32 maps in place).
+    fn as_f32(x: &[Self]) -> Option<&[f32]>;
 }
 
 impl Elem for f32 {
@@ -25,6 +27,9 @@ impl Elem for f32 {
     fn grids(g: [&[f32]; 4]) -> crate::backbone::Grids<'_> {
         crate::backbone::Grids::F32(g)
     }
+    fn as_f32(x: &[f32]) -> Option<&[f32]> {
+        Some(x)
+    }
 }
 
 impl Elem for f16 {
@@ -38,5 +43,8 @@ impl Elem for f16 {
     }
     fn grids(g: [&[f16]; 4]) -> crate::backbone::Grids<'_> {
         crate::backbone::Grids::F16(g)
+    }
+    fn as_f32(_: &[f16]) -> Option<&[f32]> {
+        None
     }
 }

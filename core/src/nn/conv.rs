@@ -1,7 +1,8 @@
 //! 2D convolution over `[C, H, W]` maps with folded BatchNorm (bias), optional accumulation
 //! into the output (residual add) and ReLU. [`conv2d_reference`] is the oracle: a direct conv
-//! written as row-wise multiply-adds. [`conv2d`] dispatches stride-1 convs to the
-//! register-tiled kernel of `conv_tiled.rs`, tested against the oracle.
+//! written as row-wise multiply-adds. [`conv2d`] dispatches stride-1 convs over f32 maps to
+//! the fast kernel of `conv_fast.rs`, other stride-1 convs (f16 grids) to the register-tiled
+//! kernel of `conv_tiled.rs`, both tested against the oracle.
 
 use crate::model::weights::Packed;
 use crate::num::Elem;
@@ -32,6 +33,13 @@ pub fn conv2d<I: Elem, T: Elem>(
     accumulate: bool,
     relu: bool,
 ) {
+    if s.stride == 1 {
+        if let Some(xf) = I::as_f32(x) {
+            if crate::nn::conv_fast::conv2d_fast(xf, s, layer, out, accumulate, relu) {
+                return;
+            }
+        }
+    }
     if s.stride == 1 && s.k <= crate::nn::conv_tiled::MAX_K {
         crate::nn::conv_tiled::conv2d_tiled(x, s, layer, out, accumulate, relu);
     } else {

@@ -2,6 +2,7 @@
 
 pub mod backbone;
 pub mod conv;
+pub mod conv_fast;
 pub mod conv_tiled;
 pub mod fpn;
 pub mod head;
