@@ -1,6 +1,6 @@
 """Checks a venv against pins: `python scripts/venv-pins.py TAG MODULE NAME==VERSION...`.
 Exits 1 (printing what differs) unless every package has exactly its pinned version and MODULE
-imports; used by scripts/devkit-venv.sh and scripts/train-venv.sh."""
+imports; used by scripts/devkit-venv.sh, scripts/train-venv.sh and scripts/bench-venv.sh."""
 import importlib
 import sys
 from importlib.metadata import PackageNotFoundError, version

@@ -119,6 +119,9 @@ enum Cmd {
         /// WGPU_ADAPTER_NAME pick the adapter).
         #[arg(long, value_enum, default_value_t = BenchBackend::Cpu)]
         backend: BenchBackend,
+        /// First measure this machine's f32 FMA peak (one thread, this build; about 1 s).
+        #[arg(long)]
+        peak: bool,
     },
     /// Write a synthetic dataset in the nuScenes v1.0-mini layout (no licence attached).
     Sim {
@@ -273,7 +276,7 @@ fn run(cli: Cli) -> Result<(), String> {
             eprintln!("wrote {}", out.display());
             Ok(())
         }
-        Cmd::Bench { model, astyx: root, frames, repeat, backend } => {
+        Cmd::Bench { model, astyx: root, frames, repeat, backend, peak } => {
             let root = root.or_else(astyx::default_root).ok_or("the Astyx dataset is absent: pass --astyx DIR")?;
             let (a, b) = parse_range(&frames)?;
             let bytes = std::fs::read(&model).map_err(|e| format!("{}: {e}", model.display()))?;
@@ -281,6 +284,9 @@ fn run(cli: Cli) -> Result<(), String> {
                 BenchBackend::Cpu => kpbev::bench::Backend::Cpu,
                 BenchBackend::Wgpu => kpbev::bench::Backend::Wgpu,
             };
+            if peak {
+                print!("{}", kpbev::peak::report(1, 1.0));
+            }
             let r = kpbev::bench::bench(&bytes, &root, a..b, repeat.max(1), backend)?;
             print!("{r}");
             Ok(())

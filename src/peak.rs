@@ -65,3 +65,19 @@ pub fn theoretical_gflops(threads: usize, mhz: f64) -> f64 {
 pub fn has_fma() -> bool {
     cfg!(target_feature = "fma")
 }
+
+/// The lines `kpbev bench --peak` prints: measured peak of `threads` threads and, where the
+/// clock is known, the theoretical peak at that clock and the ratio.
+pub fn report(threads: usize, seconds: f64) -> String {
+    let got = fma_gflops(threads, seconds);
+    let fma = if has_fma() { "FMA instructions" } else { "no FMA in this build: use -C target-cpu=native" };
+    let mut t = format!("fma peak ({threads} thread(s), this build, {fma}): {got:.1} GFLOP/s\n");
+    if let Some(mhz) = cpu_mhz() {
+        let th = theoretical_gflops(threads, mhz);
+        t.push_str(&format!(
+            "theoretical at the nominal {mhz:.0} MHz (2 pipes x 8 lanes x 2 flops): {th:.1} GFLOP/s; measured = {:.0} % (boost clocks exceed 100 %)\n",
+            100.0 * got / th
+        ));
+    }
+    t
+}

@@ -1,8 +1,8 @@
 //! 2D convolution over `[C, H, W]` maps with folded BatchNorm (bias), optional accumulation
 //! into the output (residual add) and ReLU. [`conv2d_reference`] is the oracle: a direct conv
-//! written as row-wise multiply-adds. [`conv2d`] dispatches stride-1 convs over f32 maps to
-//! the fast kernel of `conv_fast.rs`, other stride-1 convs (f16 grids) to the register-tiled
-//! kernel of `conv_tiled.rs`, both tested against the oracle.
+//! written as row-wise multiply-adds. [`conv2d`] dispatches 1×1 and 3×3 convs at stride 1 or
+//! 2 over f32 maps to the fast kernel of `conv_fast.rs`, other stride-1 convs (f16 grids) to
+//! the register-tiled kernel of `conv_tiled.rs`, both tested against the oracle.
 
 use crate::model::weights::Packed;
 use crate::num::Elem;
@@ -33,7 +33,7 @@ pub fn conv2d<I: Elem, T: Elem>(
     accumulate: bool,
     relu: bool,
 ) {
-    if s.stride == 1 {
+    if s.stride <= 2 {
         if let Some(xf) = I::as_f32(x) {
             if crate::nn::conv_fast::conv2d_fast(xf, s, layer, out, accumulate, relu) {
                 return;

@@ -15,7 +15,7 @@ pub const CO: usize = 8;
 /// Output columns per tile (one 8-wide vector).
 pub const XW: usize = 8;
 
-/// Stride-1 conv for `k` = 1 or 3 (others: `false`, nothing written); see `conv2d`.
+/// Conv for `k` = 1 or 3 at stride 1 or 2 (others: `false`, nothing written); see `conv2d`.
 pub fn conv2d_fast<T: Elem>(
     x: &[f32],
     s: ConvShape,
@@ -24,9 +24,11 @@ pub fn conv2d_fast<T: Elem>(
     accumulate: bool,
     relu: bool,
 ) -> bool {
-    match s.k {
-        3 => run::<T, 3, 9, { XW + 2 }>(x, s, layer, out, accumulate, relu),
-        1 => run::<T, 1, 1, XW>(x, s, layer, out, accumulate, relu),
+    match (s.k, s.stride) {
+        (3, 1) => run::<T, 3, 9, 1, { XW + 2 }>(x, s, layer, out, accumulate, relu),
+        (1, 1) => run::<T, 1, 1, 1, XW>(x, s, layer, out, accumulate, relu),
+        (3, 2) => run::<T, 3, 9, 2, { 2 * XW + 1 }>(x, s, layer, out, accumulate, relu),
+        (1, 2) => run::<T, 1, 1, 2, { 2 * XW - 1 }>(x, s, layer, out, accumulate, relu),
         _ => return false,
     }
     true
@@ -45,11 +47,12 @@ fn taps<'w, T, const KK: usize>(rows: &[&'w [T]; CO], ci: usize) -> Option<[&'w 
 }
 
 /// Zeros for rows and columns outside the map.
-static ZERO: [f32; XW + 2] = [0.0; XW + 2];
+static ZERO: [f32; 2 * XW + 1] = [0.0; 2 * XW + 1];
 
-/// `K`×`K` taps (`KK` = K², `WIN` = XW + K − 1 input columns per tile row). Full blocks of
-/// `CO` output channels here; the last `c_out mod CO` channels go to the tiled kernel.
-fn run<T: Elem, const K: usize, const KK: usize, const WIN: usize>(
+/// `K`×`K` taps (`KK` = K²) at stride `S`; `WIN` = (XW − 1)·S + K input columns per tile row.
+/// Full blocks of `CO` output channels here; the last `c_out mod CO` channels go to the
+/// reference kernel (stride 2) or the tiled one (stride 1).
+fn run<T: Elem, const K: usize, const KK: usize, const S: usize, const WIN: usize>(
     x: &[f32],
     s: ConvShape,
     layer: &Packed<'_, T>,
@@ -60,7 +63,7 @@ fn run<T: Elem, const K: usize, const KK: usize, const WIN: usize>(
     let ConvShape { h, w, .. } = s;
     let (c_in, c_out) = (layer.c_in, layer.c_out);
     let p = K / 2;
-    let (oh, ow) = (out_size(h, K, 1), out_size(w, K, 1));
+    let (oh, ow) = (out_size(h, K, S), out_size(w, K, S));
     let plane = oh * ow;
     let per_out = c_in * KK;
     let full = c_out / CO * CO;
@@ -80,8 +83,9 @@ fn run<T: Elem, const K: usize, const KK: usize, const WIN: usize>(
                         _ => a.iter_mut().for_each(|d| *d = b),
                     }
                 }
-                // Interior tile: every input column ox0 − p .. ox0 − p + WIN is inside the row.
-                let interior = ox0 >= p && ox0 - p + WIN <= w;
+                // Interior tile: every input column ox0·S − p .. ox0·S − p + WIN is in the row.
+                let x0 = ox0 * S;
+                let interior = x0 >= p && x0 - p + WIN <= w;
                 // Eight named accumulators (one register each), so nothing is kept in memory.
                 let [mut a0, mut a1, mut a2, mut a3, mut a4, mut a5, mut a6, mut a7] = acc;
                 let mut pad = [[0.0f32; WIN]; K];
@@ -91,30 +95,30 @@ fn run<T: Elem, const K: usize, const KK: usize, const WIN: usize>(
                     };
                     // The K input rows of this output row (zeros outside the map).
                     let line = |ky: usize| -> Option<&[f32]> {
-                        let iy = (oy + ky).checked_sub(p).filter(|&iy| iy < h)?;
+                        let iy = (oy * S + ky).checked_sub(p).filter(|&iy| iy < h)?;
                         xin.get(iy * w..(iy + 1) * w)
                     };
                     if !interior {
                         for (ky, d) in pad.iter_mut().enumerate() {
                             let l = line(ky).unwrap_or(&[]);
                             for (t, v) in d.iter_mut().enumerate() {
-                                *v = l.get((ox0 + t).wrapping_sub(p)).copied().unwrap_or(0.0);
+                                *v = l.get((x0 + t).wrapping_sub(p)).copied().unwrap_or(0.0);
                             }
                         }
                     }
                     for ky in 0..K {
                         let win: &[f32; WIN] = if interior {
                             line(ky)
-                                .and_then(|l| l.get(ox0 - p..ox0 - p + WIN))
+                                .and_then(|l| l.get(x0 - p..x0 - p + WIN))
                                 .and_then(|v| v.try_into().ok())
                                 .unwrap_or(zero)
                         } else {
                             pad.get(ky).unwrap_or(zero)
                         };
                         for kx in 0..K {
-                            let Some(xs) = win.get(kx..kx + XW).and_then(|v| <&[f32; XW]>::try_from(v).ok()) else {
-                                continue;
-                            };
+                            // Output column j reads window column j·S + kx.
+                            let xs: [f32; XW] = core::array::from_fn(|j| win.get(j * S + kx).copied().unwrap_or(0.0));
+                            let xs = &xs;
                             let t = ky * K + kx;
                             let [w0, w1, w2, w3, w4, w5, w6, w7] = tw;
                             fma(&mut a0, w0[t].to_f32(), xs);
@@ -148,7 +152,11 @@ fn run<T: Elem, const K: usize, const KK: usize, const WIN: usize>(
             c_out: c_out - full,
         };
         if let Some(o) = out.get_mut(full * plane..) {
-            crate::nn::conv_tiled::conv2d_tiled(x, s, &rest, o, accumulate, relu);
+            if S == 1 {
+                crate::nn::conv_tiled::conv2d_tiled(x, s, &rest, o, accumulate, relu);
+            } else {
+                crate::nn::conv::conv2d_reference(x, s, &rest, o, accumulate, relu);
+            }
         }
     }
 }
@@ -176,16 +184,21 @@ mod tests {
             seed = seed.wrapping_mul(1664525).wrapping_add(1013904223);
             (seed >> 8) as f32 / (1u32 << 24) as f32 - 0.5
         };
-        for &(c_in, c_out, h, w, k) in &[
-            (3, 4, 8, 8, 3),
-            (5, 17, 9, 37, 3),
-            (4, 9, 6, 16, 1),
-            (2, 8, 1, 1, 3),
-            (7, 3, 20, 15, 1),
-            (1, 1, 2, 33, 3),
-            (16, 24, 12, 48, 3),
-            (6, 5, 3, 18, 3),
-            (3, 2, 4, 17, 1),
+        for &(c_in, c_out, h, w, k, st) in &[
+            (3, 4, 8, 8, 3, 1),
+            (5, 17, 9, 37, 3, 1),
+            (4, 9, 6, 16, 1, 1),
+            (2, 8, 1, 1, 3, 1),
+            (7, 3, 20, 15, 1, 1),
+            (1, 1, 2, 33, 3, 1),
+            (16, 24, 12, 48, 3, 1),
+            (6, 5, 3, 18, 3, 1),
+            (3, 2, 4, 17, 1, 1),
+            (5, 16, 16, 48, 3, 2),
+            (3, 11, 9, 35, 3, 2),
+            (4, 8, 10, 34, 1, 2),
+            (2, 9, 7, 17, 1, 2),
+            (1, 8, 1, 1, 3, 2),
         ] {
             let x: Vec<f32> = (0..c_in * h * w).map(|_| rnd()).collect();
             let wt: Vec<f32> = (0..c_out * c_in * k * k).map(|_| rnd()).collect();
@@ -193,14 +206,15 @@ mod tests {
             let b: Vec<f32> = (0..c_out).map(|_| rnd()).collect();
             let l32 = Packed { w: &wt, bias: &b, kernel_points: &[], c_in, c_out };
             let l16 = Packed { w: &w16, bias: &b, kernel_points: &[], c_in, c_out };
-            let s = ConvShape { h, w, k, stride: 1 };
+            let s = ConvShape { h, w, k, stride: st };
+            let n_out = c_out * out_size(h, k, st) * out_size(w, k, st);
             for (accumulate, relu) in [(false, false), (true, true), (false, true), (true, false)] {
-                let old: Vec<f32> = (0..c_out * h * w).map(|_| rnd()).collect();
+                let old: Vec<f32> = (0..n_out).map(|_| rnd()).collect();
                 let (mut a, mut r) = (old.clone(), old.clone());
                 assert!(conv2d_fast(&x, s, &l32, &mut a, accumulate, relu));
                 conv2d_reference(&x, s, &l32, &mut r, accumulate, relu);
                 for (u, v) in a.iter().zip(r.iter()) {
-                    assert!((u - v).abs() <= 1e-5 * v.abs().max(1.0), "{u} vs {v} ({c_in} {c_out} {h} {w} {k})");
+                    assert!((u - v).abs() <= 1e-5 * v.abs().max(1.0), "{u} vs {v} ({c_in} {c_out} {h} {w} {k} {st})");
                 }
                 let (mut a, mut r) = (old.clone(), old.clone());
                 assert!(conv2d_fast(&x, s, &l16, &mut a, accumulate, relu));

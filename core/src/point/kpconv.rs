@@ -42,13 +42,21 @@ pub fn kpconv_at<T: Elem>(
     let (wacc, oacc) = acc.split_at_mut((k * c_in).min(acc.len()));
     wacc.fill(0.0);
     let inv = 1.0 / rho_k;
+    // Kernel points farther than this (squared, with margin for rounding) have h <= 0 for sure:
+    // skipping their square root changes no result (libm's sqrtf is a scalar, non-VEX sqrtss
+    // whose false dependency stalls AVX builds; most kernel points are out of reach).
+    let reach2 = rho_k * rho_k * 1.0001;
     for &i in nb {
         let Some(p) = pos.get(2 * i as usize..2 * i as usize + 2) else { continue };
         let (yx, yy) = (p[0] - q[0], p[1] - q[1]);
         let f = feat.row(i as usize);
         for (kk, kp) in layer.kernel_points.chunks_exact(2).enumerate() {
             let (ex, ey) = (yx - kp[0], yy - kp[1]);
-            let h = 1.0 - libm::sqrtf(ex * ex + ey * ey) * inv;
+            let d2 = ex * ex + ey * ey;
+            if d2 > reach2 {
+                continue;
+            }
+            let h = 1.0 - libm::sqrtf(d2) * inv;
             if h <= 0.0 {
                 continue;
             }

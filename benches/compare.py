@@ -1,0 +1,190 @@
+"""The core against the PyTorch reference and ONNX Runtime on the same model file and the same
+real frames, one thread each (issue 7 item 1). Run it through `benches/compare.sh`, which
+builds `kpbev` for this CPU and creates `.venv-bench`.
+
+Per stage and end to end, medians over the frames (each repeated `--repeat` times):
+- core: `kpbev bench` (its own per-stage clock);
+- PyTorch: the reference `KpbevNet` in eval mode under `torch.inference_mode()`, stage by stage
+  as its `forward` runs them, with `torch.set_num_threads(T)`;
+- ONNX Runtime: backbone + FPN + heads exported from the reference (opset 17), one session
+  with `intra_op_num_threads = T`; its end to end is the reference's aggregation, rendering and
+  decoding around ORT's CNN (what ORT can run of this network).
+Also the CNN's FLOPs (2 · c_in · c_out · k² · H_out · W_out summed over every conv) and this
+machine's measured FMA peak (`kpbev bench --peak`). The last line is
+`speedup vs pytorch: X.XX, vs onnxruntime: Y.YY` (end-to-end medians, theirs / the core's)."""
+
+from __future__ import annotations
+
+import argparse
+import io
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "train"))
+
+from kpbev_train import export  # noqa: E402
+from kpbev_train.data import astyx  # noqa: E402
+from kpbev_train.decode import decode  # noqa: E402
+from kpbev_train.frame import single_sweep  # noqa: E402
+from kpbev_train.render import batch_anchors, scatter  # noqa: E402
+
+
+class Cnn(torch.nn.Module):
+    """Backbone + FPN + heads of a reference net, grids in, head maps out."""
+
+    def __init__(self, net):
+        super().__init__()
+        self.net = net
+
+    def forward(self, *grids):
+        _, stages = self.net.backbone(list(grids))
+        levels = self.net.fpn(stages)
+        return self.net.heads(levels[self.net.cfg.head_stage])
+
+
+def render(net, fr):
+    """Preprocessing and every scale's renderer + scatter, as `KpbevNet.forward` runs them."""
+    cfg = net.cfg
+    pos = torch.as_tensor(fr.pos, dtype=torch.float32).reshape(-1, 2)
+    feat = torch.as_tensor(fr.feat, dtype=torch.float32).reshape(-1, 5)
+    if net.preprocess is not None:
+        feat = net.preprocess.forward_points([pos], feat)
+    grids = []
+    for i, r in enumerate(net.render):
+        anchors = batch_anchors(cfg, i, [pos])
+        rows = r(pos, feat, anchors, [pos]) if cfg.renderer == "kpbev" else r(pos, feat, anchors)
+        grids.append(scatter(cfg, i, anchors, rows, 1))
+    return grids
+
+
+def cnn_flops(net, grids) -> float:
+    """FLOPs of one CNN pass: 2 · c_in · k² per output element of every conv (the reference's
+    convs are `F.conv2d` calls, counted by wrapping it for one pass)."""
+    import torch.nn.functional as F
+
+    total = [0]
+    real = F.conv2d
+
+    def counting(x, w, *args, **kw):
+        y = real(x, w, *args, **kw)
+        total[0] += 2 * y.numel() * w.shape[1] * w.shape[2] * w.shape[3]
+        return y
+
+    F.conv2d = counting
+    try:
+        Cnn(net)(*grids)
+    finally:
+        F.conv2d = real
+    return float(total[0])
+
+
+def med(v) -> float:
+    return float(np.median(np.asarray(v))) * 1e3
+
+
+def core_bench(kpbev: Path, model: Path, frames: str, repeat: int) -> dict:
+    out = subprocess.run([str(kpbev), "bench", "--model", str(model), "--frames", frames, "--repeat", str(repeat),
+                          "--peak"], check=True, capture_output=True, text=True).stdout
+    rows = {}
+    for line in out.splitlines():
+        m = re.match(r"^([a-z+ 0-9]+?)\s+([0-9.]+)\s+([0-9.]+)\s+([0-9.]+)$", line)
+        if m:
+            rows[m.group(1).strip()] = float(m.group(2))
+    peak = re.search(r"fma peak[^:]*: ([0-9.]+) GFLOP/s", out)
+    return {"rows": rows, "peak": float(peak.group(1)) if peak else float("nan"), "text": out}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--model", type=Path, default=REPO / "models" / "astyx-kpbev-ms.safetensors")
+    ap.add_argument("--frames", default="320..330")
+    ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--kpbev", type=Path, default=REPO / "target" / "native" / "release" / "kpbev")
+    a = ap.parse_args()
+    if a.threads != 1:
+        raise SystemExit("the core runs one thread: compare with --threads 1")
+    torch.set_num_threads(a.threads)
+    root = astyx.default_root()
+    if root is None:
+        raise SystemExit("the Astyx dataset is absent (../shared/datasets)")
+    lo, hi = (int(v) for v in a.frames.split(".."))
+    net = export.load(a.model).eval()
+    cfg = net.cfg
+    pts = [astyx.read_points(root, i) for i in range(lo, hi)]
+
+    import onnxruntime as ort
+
+    with torch.inference_mode():
+        grids0 = render(net, single_sweep(cfg, pts[0]))
+        flops = cnn_flops(net, grids0)
+    buf = io.BytesIO()
+    with torch.no_grad():
+        torch.onnx.export(Cnn(net), tuple(grids0), buf, dynamo=False, opset_version=17)
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = a.threads
+    so.inter_op_num_threads = 1
+    so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    sess = ort.InferenceSession(buf.getvalue(), so, providers=["CPUExecutionProvider"])
+    names = [i.name for i in sess.get_inputs()]
+
+    t = {k: [] for k in ("aggregation", "render", "cnn", "decode", "total", "ort cnn", "ort total")}
+    with torch.inference_mode():
+        cnn = Cnn(net)
+        for p in pts[:2]:  # warm-up
+            g = render(net, single_sweep(cfg, p))
+            cnn(*g)
+            sess.run(None, {n: x.numpy() for n, x in zip(names, g)})
+        for _ in range(a.repeat):
+            for p in pts:
+                t0 = time.perf_counter()
+                fr = single_sweep(cfg, p)
+                t1 = time.perf_counter()
+                g = render(net, fr)
+                t2 = time.perf_counter()
+                cls, reg = cnn(*g)
+                t3 = time.perf_counter()
+                decode(cfg, cls[0].numpy(), reg[0].numpy())
+                t4 = time.perf_counter()
+                feed = {n: x.numpy() for n, x in zip(names, g)}
+                t5 = time.perf_counter()
+                sess.run(None, feed)
+                t6 = time.perf_counter()
+                for k, v in (("aggregation", t1 - t0), ("render", t2 - t1), ("cnn", t3 - t2), ("decode", t4 - t3),
+                             ("total", t4 - t0), ("ort cnn", t6 - t5),
+                             ("ort total", (t1 - t0) + (t2 - t1) + (t6 - t5) + (t4 - t3))):
+                    t[k].append(v)
+
+    core = core_bench(a.kpbev, a.model, a.frames, a.repeat)
+    r = core["rows"]
+    c_render = r.get("preprocessing", 0) + sum(r.get(f"render scale {i}", 0) for i in range(4))
+    c_cnn = r.get("backbone+fpn", 0) + r.get("heads", 0)
+    c = {"aggregation": r.get("aggregation", 0), "render": c_render, "cnn": c_cnn,
+         "decode": r.get("decode+nms", 0), "total": r.get("total", 0)}
+    pt = {k: med(v) for k, v in t.items()}
+    print(f"model {a.model.name}: {cfg.renderer}, {cfg.scales} scale(s), grid "
+          f"{cfg.grid['x_min']}..{cfg.grid['x_max']} x {cfg.grid['y_min']}..{cfg.grid['y_max']} m; "
+          f"frames {a.frames} x {a.repeat}; {a.threads} thread")
+    print(f"torch {torch.__version__}, onnxruntime {ort.__version__}; CNN {flops / 1e9:.3f} GFLOP per frame; "
+          f"measured FMA peak {core['peak']:.1f} GFLOP/s (one thread, the core's build)")
+    print(f"{'stage (median ms)':<18} {'core':>10} {'pytorch':>10} {'ratio':>7} {'onnxrt':>10} {'ratio':>7}")
+    for k in ("aggregation", "render", "cnn", "decode", "total"):
+        o = pt["ort cnn"] if k == "cnn" else pt["ort total"] if k == "total" else None
+        ratio = pt[k] / c[k] if c[k] > 0 else float("nan")
+        ocol = f"{o:>10.3f} {o / c[k]:>7.2f}" if o is not None and c[k] > 0 else f"{'':>10} {'':>7}"
+        print(f"{k:<18} {c[k]:>10.3f} {pt[k]:>10.3f} {ratio:>7.2f} {ocol}")
+    for who, ms in (("core", c_cnn), ("pytorch", pt["cnn"]), ("onnxruntime", pt["ort cnn"])):
+        gf = flops / (ms * 1e-3) / 1e9 if ms > 0 else float("nan")
+        print(f"CNN {who}: {gf:.1f} GFLOP/s = {100 * gf / core['peak']:.0f} % of the measured peak")
+    print(f"speedup vs pytorch: {pt['total'] / c['total']:.2f}, vs onnxruntime: {pt['ort total'] / c['total']:.2f}")
+
+
+if __name__ == "__main__":
+    main()

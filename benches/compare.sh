@@ -1,0 +1,11 @@
+#!/usr/bin/env bash
+# One command for issue 7's comparison: builds `kpbev` for this CPU (-C target-cpu=native,
+# into target/native), makes .venv-bench (torch, onnx, onnxruntime; scripts/bench-venv.sh) and
+# runs benches/compare.py on the same model and frames for the core, PyTorch eager and ONNX
+# Runtime. The last line: `speedup vs pytorch: X.XX, vs onnxruntime: Y.YY`.
+# Usage: bash benches/compare.sh [--model M] [--frames A..B] [--repeat N]
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/.."
+RUSTFLAGS="-C target-cpu=native" CARGO_TARGET_DIR=target/native cargo build --release --bin kpbev >&2
+bash scripts/bench-venv.sh >&2
+exec .venv-bench/bin/python benches/compare.py --kpbev target/native/release/kpbev "$@"
