@@ -1,8 +1,9 @@
 """The core against the PyTorch reference and ONNX Runtime on the same model file and the same
-real frames, one thread each (issue 7 item 1). Run it through `benches/compare.sh`, which
+real frames, the same number of threads (issue 7 item 1). Run it through `benches/compare.sh`, which
 builds `kpbev` for this CPU and creates `.venv-bench`.
 
-Per stage and end to end, medians over the frames (each repeated `--repeat` times):
+Per stage and end to end, medians over the frames (each repeated `--repeat` times), with
+`--threads` 1 or 2 for all three:
 - core: `kpbev bench` (its own per-stage clock);
 - PyTorch: the reference `KpbevNet` in eval mode under `torch.inference_mode()`, stage by stage
   as its `forward` runs them, with `torch.set_num_threads(T)`;
@@ -89,9 +90,9 @@ def med(v) -> float:
     return float(np.median(np.asarray(v))) * 1e3
 
 
-def core_bench(kpbev: Path, model: Path, frames: str, repeat: int) -> dict:
+def core_bench(kpbev: Path, model: Path, frames: str, repeat: int, threads: int) -> dict:
     out = subprocess.run([str(kpbev), "bench", "--model", str(model), "--frames", frames, "--repeat", str(repeat),
-                          "--peak"], check=True, capture_output=True, text=True).stdout
+                          "--peak", "--threads", str(threads)], check=True, capture_output=True, text=True).stdout
     rows = {}
     for line in out.splitlines():
         m = re.match(r"^([a-z+ 0-9]+?)\s+([0-9.]+)\s+([0-9.]+)\s+([0-9.]+)$", line)
@@ -109,8 +110,8 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--kpbev", type=Path, default=REPO / "target" / "native" / "release" / "kpbev")
     a = ap.parse_args()
-    if a.threads != 1:
-        raise SystemExit("the core runs one thread: compare with --threads 1")
+    if a.threads not in (1, 2):
+        raise SystemExit("--threads 1 or 2 (the core's convs split over at most two threads)")
     torch.set_num_threads(a.threads)
     root = astyx.default_root()
     if root is None:
@@ -162,7 +163,7 @@ def main() -> None:
                              ("ort total", (t1 - t0) + (t2 - t1) + (t6 - t5) + (t4 - t3))):
                     t[k].append(v)
 
-    core = core_bench(a.kpbev, a.model, a.frames, a.repeat)
+    core = core_bench(a.kpbev, a.model, a.frames, a.repeat, a.threads)
     r = core["rows"]
     c_render = r.get("preprocessing", 0) + sum(r.get(f"render scale {i}", 0) for i in range(4))
     c_cnn = r.get("backbone+fpn", 0) + r.get("heads", 0)
@@ -171,9 +172,9 @@ def main() -> None:
     pt = {k: med(v) for k, v in t.items()}
     print(f"model {a.model.name}: {cfg.renderer}, {cfg.scales} scale(s), grid "
           f"{cfg.grid['x_min']}..{cfg.grid['x_max']} x {cfg.grid['y_min']}..{cfg.grid['y_max']} m; "
-          f"frames {a.frames} x {a.repeat}; {a.threads} thread")
+          f"frames {a.frames} x {a.repeat}; {a.threads} thread(s)")
     print(f"torch {torch.__version__}, onnxruntime {ort.__version__}; CNN {flops / 1e9:.3f} GFLOP per frame; "
-          f"measured FMA peak {core['peak']:.1f} GFLOP/s (one thread, the core's build)")
+          f"measured FMA peak {core['peak']:.1f} GFLOP/s ({a.threads} thread(s), the core's build)")
     print(f"{'stage (median ms)':<18} {'core':>10} {'pytorch':>10} {'ratio':>7} {'onnxrt':>10} {'ratio':>7}")
     for k in ("aggregation", "render", "cnn", "decode", "total"):
         o = pt["ort cnn"] if k == "cnn" else pt["ort total"] if k == "total" else None

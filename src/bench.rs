@@ -58,6 +58,7 @@ pub fn bench(
     frames: std::ops::Range<u32>,
     repeat: u32,
     backend: Backend,
+    two_threads: bool,
 ) -> Result<String, String> {
     let caps = Capacities { max_sensors: 1, sweeps_per_sensor: 1, max_points_per_sweep: 16_384, max_detections: 500 };
     let need = arena_bytes(model, &caps).map_err(|e| e.to_string())?;
@@ -67,10 +68,14 @@ pub fn bench(
     let clock = Mono(Instant::now());
     let mut det = Detector::new(model, &caps, &mut arena).map_err(|e| e.to_string())?;
     det.set_clock(&clock);
+    if two_threads {
+        det.set_fork(&crate::threads::TwoThreads);
+    }
+    let threads = if two_threads { "convs on two threads" } else { "one thread" };
     match backend {
         Backend::Cpu => {
             let times = run_frames(&mut det, &pts, repeat, caps.max_detections)?;
-            Ok(stage_table(&times, need, "one thread"))
+            Ok(stage_table(&times, need, threads))
         }
         #[cfg(feature = "gpu")]
         Backend::Wgpu => {
@@ -87,7 +92,11 @@ pub fn bench(
             det.set_backbone(&mut timed);
             let times = run_frames(&mut det, &pts, repeat, caps.max_detections)?;
             let log = timed.log;
-            Ok(format!("{head}{}{}", stage_table(&times, need, "CPU stages on one thread"), gpu_table(&ops, &log)))
+            Ok(format!(
+                "{head}{}{}",
+                stage_table(&times, need, "CPU stages on one thread, CNN on the GPU"),
+                gpu_table(&ops, &log)
+            ))
         }
         #[cfg(not(feature = "gpu"))]
         Backend::Wgpu => Err("this kpbev was built without the `gpu` feature".into()),

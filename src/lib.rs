@@ -18,6 +18,7 @@ pub mod render;
 pub mod results;
 pub mod rng;
 pub mod sim;
+pub mod threads;
 pub mod vod;
 
 pub use kpbev_core as core;

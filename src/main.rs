@@ -119,9 +119,12 @@ enum Cmd {
         /// WGPU_ADAPTER_NAME pick the adapter).
         #[arg(long, value_enum, default_value_t = BenchBackend::Cpu)]
         backend: BenchBackend,
-        /// First measure this machine's f32 FMA peak (one thread, this build; about 1 s).
+        /// First measure this machine's f32 FMA peak (this build, `--threads` threads; ~1 s).
         #[arg(long)]
         peak: bool,
+        /// 1, or 2: the convs split their output channels over two threads (same results).
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=2))]
+        threads: u32,
     },
     /// Write a synthetic dataset in the nuScenes v1.0-mini layout (no licence attached).
     Sim {
@@ -276,7 +279,7 @@ fn run(cli: Cli) -> Result<(), String> {
             eprintln!("wrote {}", out.display());
             Ok(())
         }
-        Cmd::Bench { model, astyx: root, frames, repeat, backend, peak } => {
+        Cmd::Bench { model, astyx: root, frames, repeat, backend, peak, threads } => {
             let root = root.or_else(astyx::default_root).ok_or("the Astyx dataset is absent: pass --astyx DIR")?;
             let (a, b) = parse_range(&frames)?;
             let bytes = std::fs::read(&model).map_err(|e| format!("{}: {e}", model.display()))?;
@@ -285,9 +288,9 @@ fn run(cli: Cli) -> Result<(), String> {
                 BenchBackend::Wgpu => kpbev::bench::Backend::Wgpu,
             };
             if peak {
-                print!("{}", kpbev::peak::report(1, 1.0));
+                print!("{}", kpbev::peak::report(threads as usize, 1.0));
             }
-            let r = kpbev::bench::bench(&bytes, &root, a..b, repeat.max(1), backend)?;
+            let r = kpbev::bench::bench(&bytes, &root, a..b, repeat.max(1), backend, threads == 2)?;
             print!("{r}");
             Ok(())
         }

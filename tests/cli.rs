@@ -212,3 +212,18 @@ fn bench_on_the_wgpu_backend() {
         assert!(out.lines().any(|l| l.starts_with(row)), "{row} missing in {out}");
     }
 }
+
+/// `kpbev bench --threads 2` splits the convs over two threads; other counts are refused.
+#[test]
+fn bench_on_two_threads() {
+    let Some(root) = kpbev::astyx::default_root() else {
+        eprintln!("skipping: the Astyx dataset is absent");
+        return;
+    };
+    let m = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/model-v1.safetensors");
+    let (ok, out, err) = kpbev(&["bench", "--model", m, "--astyx", s(&root), "--frames", "320..322", "--threads", "2"]);
+    assert!(ok, "{err}");
+    assert!(out.starts_with("2 frames, arena ") && out.contains("convs on two threads"), "{out}");
+    let (ok, _, err) = kpbev(&["bench", "--model", m, "--astyx", s(&root), "--frames", "320..322", "--threads", "3"]);
+    assert!(!ok && err.contains("--threads"), "{err}");
+}

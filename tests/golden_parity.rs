@@ -362,7 +362,7 @@ fn stage_by_stage(r: &mut Report, cfg: &Config, model: &[u8], g: &HashMap<&str, 
             t2: &mut t2,
             x: [&mut x0, &mut x1],
         };
-        backbone(cfg, &grid_refs, &mut wc, &mut buf).expect("backbone");
+        backbone(cfg, &grid_refs, &mut wc, &mut buf, None).expect("backbone");
         for s in 0..STAGES {
             let (h, w) = dims(cfg, s + 1);
             let len = cfg.stage_out(s) * h * w;
@@ -398,7 +398,7 @@ fn stage_by_stage(r: &mut Report, cfg: &Config, model: &[u8], g: &HashMap<&str, 
         let stage_refs: [&mut [f32]; STAGES] =
             [a.as_mut_slice(), bb.as_mut_slice(), c.as_mut_slice(), d.as_mut_slice()];
         let mut buf = FpnBuffers { level: [&mut l0, &mut l1, &mut l2, &mut l3], up: &mut up };
-        fpn(cfg, &stage_refs, &mut wc, &mut buf).expect("fpn");
+        fpn(cfg, &stage_refs, &mut wc, &mut buf, None).expect("fpn");
         for j in hs..STAGES {
             r.check(&format!("fpn.level.{j}"), &buf.level[j][..], g[format!("fpn.level.{j}").as_str()], 1e-4);
         }
@@ -414,7 +414,7 @@ fn stage_by_stage(r: &mut Report, cfg: &Config, model: &[u8], g: &HashMap<&str, 
     let (mut cls, mut reg) = (vec![0f32; nc * plane], vec![0f32; groups * 6 * plane]);
     {
         let mut buf = HeadBuffers { tower: [&mut ta, &mut tb], cls: &mut cls, reg: &mut reg };
-        heads(cfg, g[format!("fpn.level.{hs}").as_str()], &mut wc, &mut buf).expect("heads");
+        heads(cfg, g[format!("fpn.level.{hs}").as_str()], &mut wc, &mut buf, None).expect("heads");
     }
     r.check("heads.cls", &cls, g["heads.cls"], 1e-4);
     r.check("heads.reg", &reg, g["heads.reg"], 1e-4);

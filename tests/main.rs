@@ -10,6 +10,7 @@ mod core_bad_input;
 mod core_determinism;
 mod core_f16;
 mod core_stages;
+mod core_threads;
 mod core_zero_heap;
 mod eval_devkit;
 mod fuzz_regressions;

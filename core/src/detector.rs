@@ -65,6 +65,7 @@ pub struct Detector<'a> {
     stats: FrameStats,
     times: StageTimes,
     clock: Option<&'a dyn Clock>,
+    fork: Option<&'a dyn crate::par::Fork>,
     backbone: Option<&'a mut dyn Backbone>,
     _not_sync: PhantomData<Cell<()>>,
 }
@@ -92,6 +93,7 @@ impl<'a> Detector<'a> {
             stats: FrameStats::default(),
             times: StageTimes::default(),
             clock: None,
+            fork: None,
             backbone: None,
             _not_sync: PhantomData,
         };
@@ -143,6 +145,12 @@ impl<'a> Detector<'a> {
     /// Sets the clock used for [`Detector::stage_times`].
     pub fn set_clock(&mut self, clock: &'a dyn Clock) {
         self.clock = Some(clock);
+    }
+
+    /// Lets the CPU convs split their work over the host's `fork` (two halves at once, same
+    /// results to the bit); without it everything runs on the calling thread.
+    pub fn set_fork(&mut self, fork: &'a dyn crate::par::Fork) {
+        self.fork = Some(fork);
     }
 
     /// Runs backbone, FPN and heads on `backbone` instead of the CPU from the next `detect` on
@@ -379,12 +387,12 @@ impl<'a> Detector<'a> {
             th = now();
             times.backbone_ns = th.saturating_sub(tb);
         } else {
-            backbone(&cfg, &g, &mut wc, &mut cnn.backbone)?;
-            fpn(&cfg, &cnn.backbone.stage_out, &mut wc, &mut cnn.fpn)?;
+            backbone(&cfg, &g, &mut wc, &mut cnn.backbone, self.fork)?;
+            fpn(&cfg, &cnn.backbone.stage_out, &mut wc, &mut cnn.fpn, self.fork)?;
             th = now();
             times.backbone_ns = th.saturating_sub(tb);
             let x = cnn.fpn.level.get(cfg.head_stage()).map(|l| &**l).unwrap_or(&[]);
-            heads(&cfg, x, &mut wc, &mut cnn.head)?;
+            heads(&cfg, x, &mut wc, &mut cnn.head, self.fork)?;
         }
         let tn = now();
         times.heads_ns = tn.saturating_sub(th);

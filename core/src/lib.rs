@@ -31,6 +31,7 @@ pub mod grid;
 pub mod model;
 pub mod nn;
 pub mod num;
+pub mod par;
 pub mod point;
 pub mod post;
 pub mod render;
@@ -42,4 +43,5 @@ pub use detector::{Capacities, Clock, Detection, Detector, Precision, RadarPoint
 pub use error::{Capacity, Error, InputFault, ModelFault, Name};
 pub use frame::pose::Pose;
 pub use model::config::{Block, Config, GridKind, Preset, Renderer, Size};
+pub use par::Fork;
 pub use stats::{FrameStats, StageTimes};

@@ -5,8 +5,9 @@
 use crate::error::Error;
 use crate::model::config::{Block, Config, STAGES};
 use crate::model::weights::WeightCursor;
-use crate::nn::conv::{conv2d, ConvShape};
+use crate::nn::conv::{conv2d_par, ConvShape};
 use crate::num::Elem;
+use crate::par::Fork;
 
 /// Activation buffers of the backbone, in the arena (f32).
 pub struct BackboneBuffers<'b> {
@@ -31,6 +32,7 @@ pub fn backbone<T: Elem>(
     grids: &[&[T]],
     wc: &mut WeightCursor<'_, T>,
     buf: &mut BackboneBuffers<'_>,
+    par: Option<&dyn Fork>,
 ) -> Result<(), Error> {
     let rc = cfg.render_channels as usize;
     let sc = cfg.stem_channels as usize;
@@ -42,9 +44,9 @@ pub fn backbone<T: Elem>(
         let c_in = if l == 0 { rc } else { sc };
         let layer = wc.conv(c_in, sc, 3)?;
         match l {
-            0 => conv2d(g0, shape, &layer, sa, false, true),
-            _ if l % 2 == 1 => conv2d(sa, shape, &layer, sb, false, true),
-            _ => conv2d(sb, shape, &layer, sa, false, true),
+            0 => conv2d_par(g0, shape, &layer, sa, false, true, par),
+            _ if l % 2 == 1 => conv2d_par(sa, shape, &layer, sb, false, true, par),
+            _ => conv2d_par(sb, shape, &layer, sa, false, true, par),
         }
     }
     let stem_out: &[f32] = if cfg.stem_convs % 2 == 1 { sa } else { sb };
@@ -72,24 +74,24 @@ pub fn backbone<T: Elem>(
             let (c_in, h, w, stride) = if b == 0 { (c_in0, ih, iw, 2) } else { (c_out, oh, ow, 1) };
             if b == 0 {
                 let ds = wc.conv(c_in, c_out, 1)?;
-                conv2d(src, ConvShape { h, w, k: 1, stride: 2 }, &ds, dst, false, false);
+                conv2d_par(src, ConvShape { h, w, k: 1, stride: 2 }, &ds, dst, false, false, par);
             } else if let (Some(d), Some(sv)) = (dst.get_mut(..c_out * oh * ow), src.get(..c_out * oh * ow)) {
                 d.copy_from_slice(sv);
             }
             match cfg.block {
                 Block::Basic => {
                     let c1 = wc.conv(c_in, width, 3)?;
-                    conv2d(src, ConvShape { h, w, k: 3, stride }, &c1, t1, false, true);
+                    conv2d_par(src, ConvShape { h, w, k: 3, stride }, &c1, t1, false, true, par);
                     let c2 = wc.conv(width, width, 3)?;
-                    conv2d(t1, ConvShape { h: oh, w: ow, k: 3, stride: 1 }, &c2, dst, true, true);
+                    conv2d_par(t1, ConvShape { h: oh, w: ow, k: 3, stride: 1 }, &c2, dst, true, true, par);
                 }
                 Block::Bottleneck => {
                     let c1 = wc.conv(c_in, width, 1)?;
-                    conv2d(src, ConvShape { h, w, k: 1, stride: 1 }, &c1, t1, false, true);
+                    conv2d_par(src, ConvShape { h, w, k: 1, stride: 1 }, &c1, t1, false, true, par);
                     let c2 = wc.conv(width, width, 3)?;
-                    conv2d(t1, ConvShape { h, w, k: 3, stride }, &c2, t2, false, true);
+                    conv2d_par(t1, ConvShape { h, w, k: 3, stride }, &c2, t2, false, true, par);
                     let c3 = wc.conv(width, c_out, 1)?;
-                    conv2d(t2, ConvShape { h: oh, w: ow, k: 1, stride: 1 }, &c3, dst, true, true);
+                    conv2d_par(t2, ConvShape { h: oh, w: ow, k: 1, stride: 1 }, &c3, dst, true, true, par);
                 }
             }
         }

@@ -23,6 +23,43 @@ pub struct ConvShape {
     pub stride: usize,
 }
 
+/// [`conv2d`], split over the host's [`Fork`] when given and the conv is big enough: the
+/// output channels in two halves (the first a multiple of the fast kernel's block), each half
+/// the same kernel and order as unsplit, so the result is the same bits.
+#[allow(clippy::too_many_arguments)]
+pub fn conv2d_par<I: Elem, T: Elem>(
+    x: &[I],
+    s: ConvShape,
+    layer: &Packed<'_, T>,
+    out: &mut [f32],
+    accumulate: bool,
+    relu: bool,
+    fork: Option<&dyn crate::par::Fork>,
+) {
+    let (oh, ow) = (out_size(s.h, s.k, s.stride), out_size(s.w, s.k, s.stride));
+    let per_out = layer.c_in * s.k * s.k;
+    let macs = layer.c_out * per_out * oh * ow;
+    let block = crate::nn::conv_fast::CO;
+    let half = (layer.c_out / 2).div_ceil(block) * block;
+    let (Some(f), true) = (fork, macs >= crate::par::MIN_SPLIT_MACS && half > 0 && half < layer.c_out) else {
+        conv2d(x, s, layer, out, accumulate, relu);
+        return;
+    };
+    let (Some((wa, wb)), Some((ba, bb))) =
+        (layer.w.split_at_checked(half * per_out), layer.bias.split_at_checked(half))
+    else {
+        conv2d(x, s, layer, out, accumulate, relu);
+        return;
+    };
+    let Some((oa, ob)) = out.split_at_mut_checked(half * oh * ow) else {
+        conv2d(x, s, layer, out, accumulate, relu);
+        return;
+    };
+    let la = Packed { w: wa, bias: ba, kernel_points: &[], c_in: layer.c_in, c_out: half };
+    let lb = Packed { w: wb, bias: bb, kernel_points: &[], c_in: layer.c_in, c_out: layer.c_out - half };
+    f.join(&mut || conv2d(x, s, &la, oa, accumulate, relu), &mut || conv2d(x, s, &lb, ob, accumulate, relu));
+}
+
 /// `out (+)= conv(x)` then optional ReLU. `x` is `[c_in, h, w]`, `out` `[c_out, oh, ow]`.
 /// With `accumulate`, the old contents of `out` are added (the residual); otherwise overwritten.
 pub fn conv2d<I: Elem, T: Elem>(

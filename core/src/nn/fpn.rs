@@ -6,8 +6,9 @@ use crate::error::Error;
 use crate::model::config::{Config, STAGES};
 use crate::model::weights::WeightCursor;
 use crate::nn::backbone::dims;
-use crate::nn::conv::{conv2d, ConvShape};
+use crate::nn::conv::{conv2d_par, ConvShape};
 use crate::num::Elem;
+use crate::par::Fork;
 
 /// FPN buffers: one output per level `j` (`[F, H_{j+1}·W_{j+1}]`, unused below the head
 /// stage) and the upsampling scratch.
@@ -36,6 +37,7 @@ pub fn fpn<T: Elem>(
     stages: &[&mut [f32]; STAGES],
     wc: &mut WeightCursor<'_, T>,
     buf: &mut FpnBuffers<'_>,
+    par: Option<&dyn Fork>,
 ) -> Result<(), Error> {
     let f = cfg.fpn_channels as usize;
     let h = cfg.head_stage();
@@ -43,7 +45,7 @@ pub fn fpn<T: Elem>(
     let (th, tw) = dims(cfg, top + 1);
     let lat = wc.conv(cfg.stage_out(top), f, 1)?;
     if let (Some(src), Some(dst)) = (stages.get(top), buf.level.get_mut(top)) {
-        conv2d(src, ConvShape { h: th, w: tw, k: 1, stride: 1 }, &lat, dst, false, false);
+        conv2d_par(src, ConvShape { h: th, w: tw, k: 1, stride: 1 }, &lat, dst, false, false, par);
     }
     for j in (h..top).rev() {
         let (ah, aw) = dims(cfg, j + 2);
@@ -52,10 +54,10 @@ pub fn fpn<T: Elem>(
         let (Some(above), Some(dst)) = (upper.first(), lower.get_mut(j)) else { break };
         upsample2(above, f, ah, aw, buf.up);
         let up = wc.conv(f, f, 3)?;
-        conv2d(&*buf.up, ConvShape { h: oh, w: ow, k: 3, stride: 1 }, &up, dst, false, true);
+        conv2d_par(&*buf.up, ConvShape { h: oh, w: ow, k: 3, stride: 1 }, &up, dst, false, true, par);
         let lat = wc.conv(cfg.stage_out(j), f, 1)?;
         if let Some(src) = stages.get(j) {
-            conv2d(src, ConvShape { h: oh, w: ow, k: 1, stride: 1 }, &lat, dst, true, false);
+            conv2d_par(src, ConvShape { h: oh, w: ow, k: 1, stride: 1 }, &lat, dst, true, false, par);
         }
     }
     Ok(())

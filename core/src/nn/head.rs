@@ -6,8 +6,9 @@ use crate::error::Error;
 use crate::model::config::{Config, REG_OUTPUTS};
 use crate::model::weights::WeightCursor;
 use crate::nn::backbone::dims;
-use crate::nn::conv::{conv2d, ConvShape};
+use crate::nn::conv::{conv2d_par, ConvShape};
 use crate::num::Elem;
+use crate::par::Fork;
 
 /// Head buffers: tower ping-pong, and the head maps every backend writes.
 pub struct HeadBuffers<'b> {
@@ -24,6 +25,7 @@ pub fn heads<T: Elem>(
     x: &[f32],
     wc: &mut WeightCursor<'_, T>,
     buf: &mut HeadBuffers<'_>,
+    par: Option<&dyn Fork>,
 ) -> Result<(), Error> {
     let (hh, hw) = dims(cfg, cfg.head_stride_log2 as usize);
     let plane = hh * hw;
@@ -37,13 +39,13 @@ pub fn heads<T: Elem>(
             let c_in = if t == 0 { f } else { hc };
             let layer = wc.conv(c_in, hc, 3)?;
             if cur == 1 {
-                conv2d(ta, shape, &layer, tb, false, true);
+                conv2d_par(ta, shape, &layer, tb, false, true, par);
                 cur = 2;
             } else if cur == 2 {
-                conv2d(tb, shape, &layer, ta, false, true);
+                conv2d_par(tb, shape, &layer, ta, false, true, par);
                 cur = 1;
             } else {
-                conv2d(x, shape, &layer, ta, false, true);
+                conv2d_par(x, shape, &layer, ta, false, true, par);
                 cur = 1;
             }
         }
@@ -56,11 +58,11 @@ pub fn heads<T: Elem>(
         let first = grp.first_class as usize;
         let cls = wc.conv(c_in, n, 3)?;
         if let Some(dst) = buf.cls.get_mut(first * plane..(first + n) * plane) {
-            conv2d(src, shape, &cls, dst, false, false);
+            conv2d_par(src, shape, &cls, dst, false, false, par);
         }
         let reg = wc.conv(c_in, REG_OUTPUTS, 3)?;
         if let Some(dst) = buf.reg.get_mut(g * REG_OUTPUTS * plane..(g + 1) * REG_OUTPUTS * plane) {
-            conv2d(src, shape, &reg, dst, false, false);
+            conv2d_par(src, shape, &reg, dst, false, false, par);
         }
     }
     Ok(())

@@ -1,0 +1,30 @@
+//! The convs split over two threads (`Detector::set_fork`, `kpbev::threads::TwoThreads`) give
+//! the same head maps and boxes, bit for bit, as one thread, for every preset on real frames.
+
+use crate::common::*;
+use kpbev_core::Pose;
+
+#[test]
+fn two_threads_give_the_same_bits() {
+    let Some(frames) = astyx_frames(210..212) else { return };
+    let caps = caps(1);
+    for (p, m) in reduced_models() {
+        let mut one = detector(m, &caps);
+        let mut two = detector(m, &caps);
+        two.set_fork(&kpbev::threads::TwoThreads);
+        let (mut o1, mut o2) = (out_buf(&caps), out_buf(&caps));
+        for pts in &frames {
+            let mut n = [0usize; 2];
+            for (k, (d, o)) in [(&mut one, &mut o1), (&mut two, &mut o2)].into_iter().enumerate() {
+                d.reset();
+                d.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, pts).unwrap();
+                n[k] = d.detect(0, &Pose::IDENTITY, o).unwrap();
+            }
+            assert!(n[0] >= 20, "{}: {} boxes", p.name(), n[0]);
+            assert_eq!(bits(&o1[..n[0]]), bits(&o2[..n[1]]), "{}: boxes differ", p.name());
+            let h1: Vec<u32> = one.head_maps().map(|(c, r)| c.iter().chain(r).map(|v| v.to_bits()).collect()).unwrap();
+            let h2: Vec<u32> = two.head_maps().map(|(c, r)| c.iter().chain(r).map(|v| v.to_bits()).collect()).unwrap();
+            assert!(h1 == h2, "{}: head maps differ", p.name());
+        }
+    }
+}
