@@ -67,15 +67,15 @@ fn bench(c: &mut Criterion) {
         group.finish();
         // A few frames more for the backend's own timings.
         let mut arena = vec![0u8; need];
-        let mut samples = Vec::new();
         let mut det = Detector::new(&model, &caps, &mut arena).unwrap();
-        let mut timed = Log { g: &mut gpu, log: &mut samples };
+        let mut timed = kpbev::bench::Timed { g: &mut gpu, log: Vec::new() };
         det.set_backbone(&mut timed);
         for pts in frames.iter().cycle().take(10) {
             det.reset();
             det.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, pts).unwrap();
             det.detect(0, &Pose::IDENTITY, &mut out).unwrap();
         }
+        let samples = timed.log;
         let ph = |f: &dyn Fn(&kpbev_gpu::GpuTimes) -> u64| {
             let mut v: Vec<u64> = samples.iter().map(f).collect();
             (p(&mut v, 0.5), p(&mut v, 0.99))
@@ -93,26 +93,6 @@ fn bench(c: &mut Criterion) {
                 eprintln!("  op {k:>2} {:<11} p50 {:.3} ms", op.kind(), p(&mut v, 0.5));
             }
         }
-    }
-}
-
-/// The backend, keeping each frame's timings.
-struct Log<'g> {
-    g: &'g mut WgpuBackbone,
-    log: &'g mut Vec<kpbev_gpu::GpuTimes>,
-}
-
-impl kpbev_core::Backbone for Log<'_> {
-    fn forward(
-        &mut self,
-        cfg: &kpbev_core::Config,
-        grids: kpbev_core::Grids<'_>,
-        cls: &mut [f32],
-        reg: &mut [f32],
-    ) -> Result<(), kpbev_core::Error> {
-        self.g.forward(cfg, grids, cls, reg)?;
-        self.log.push(self.g.times().clone());
-        Ok(())
     }
 }
 

@@ -16,8 +16,8 @@ use kpbev_gpu::{plan::Op, GpuTimes, WgpuBackbone};
 use crate::astyx;
 use crate::demo::{percentile, Mono};
 
-/// Where the CNN runs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// Where the CNN runs (`kpbev bench --backend`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Backend {
     Cpu,
     Wgpu,
@@ -35,11 +35,11 @@ fn ms_stats(v: &mut [f64]) -> (f64, f64, f64) {
     (percentile(v, 0.5), percentile(v, 0.99), max)
 }
 
-/// The GPU backend, keeping each frame's timings.
+/// The GPU backend, keeping each frame's timings (profiling on).
 #[cfg(feature = "gpu")]
-struct Timed<'g> {
-    g: &'g mut WgpuBackbone,
-    log: Vec<GpuTimes>,
+pub struct Timed<'g> {
+    pub g: &'g mut WgpuBackbone,
+    pub log: Vec<GpuTimes>,
 }
 
 #[cfg(feature = "gpu")]

@@ -117,8 +117,8 @@ enum Cmd {
         repeat: u32,
         /// Where the CNN runs: `cpu` (the core) or `wgpu` (kpbev-gpu; WGPU_BACKEND and
         /// WGPU_ADAPTER_NAME pick the adapter).
-        #[arg(long, value_enum, default_value_t = BenchBackend::Cpu)]
-        backend: BenchBackend,
+        #[arg(long, value_enum, default_value_t = kpbev::bench::Backend::Cpu)]
+        backend: kpbev::bench::Backend,
         /// First measure this machine's f32 FMA peak (this build, `--threads` threads; ~1 s).
         #[arg(long)]
         peak: bool,
@@ -135,12 +135,6 @@ enum Cmd {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum BenchBackend {
-    Cpu,
-    Wgpu,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -283,10 +277,6 @@ fn run(cli: Cli) -> Result<(), String> {
             let root = root.or_else(astyx::default_root).ok_or("the Astyx dataset is absent: pass --astyx DIR")?;
             let (a, b) = parse_range(&frames)?;
             let bytes = std::fs::read(&model).map_err(|e| format!("{}: {e}", model.display()))?;
-            let backend = match backend {
-                BenchBackend::Cpu => kpbev::bench::Backend::Cpu,
-                BenchBackend::Wgpu => kpbev::bench::Backend::Wgpu,
-            };
             if peak {
                 print!("{}", kpbev::peak::report(threads as usize, 1.0));
             }

@@ -41,17 +41,16 @@ pub fn conv2d_par<I: Elem, T: Elem>(
     let macs = layer.c_out * per_out * oh * ow;
     let block = crate::nn::conv_fast::CO;
     let half = (layer.c_out / 2).div_ceil(block) * block;
-    let (Some(f), true) = (fork, macs >= crate::par::MIN_SPLIT_MACS && half > 0 && half < layer.c_out) else {
-        conv2d(x, s, layer, out, accumulate, relu);
-        return;
+    let split = match fork {
+        Some(f) if macs >= crate::par::MIN_SPLIT_MACS && half > 0 && half < layer.c_out => {
+            match (layer.w.split_at_checked(half * per_out), layer.bias.split_at_checked(half)) {
+                (Some(w), Some(b)) => out.split_at_mut_checked(half * oh * ow).map(|o| (f, w, b, o)),
+                _ => None,
+            }
+        }
+        _ => None,
     };
-    let (Some((wa, wb)), Some((ba, bb))) =
-        (layer.w.split_at_checked(half * per_out), layer.bias.split_at_checked(half))
-    else {
-        conv2d(x, s, layer, out, accumulate, relu);
-        return;
-    };
-    let Some((oa, ob)) = out.split_at_mut_checked(half * oh * ow) else {
+    let Some((f, (wa, wb), (ba, bb), (oa, ob))) = split else {
         conv2d(x, s, layer, out, accumulate, relu);
         return;
     };
