@@ -1,7 +1,7 @@
-//! The fast stride-1 convolution (`k` = 1 or 3) over f32 maps: each tile of `CO` output
+//! The fast convolution (`k` = 1 or 3, stride 1 or 2) over f32 maps: each tile of `CO` output
 //! channels × `XW` output columns of one row lives in `CO · XW / 8` SIMD registers for the whole
 //! sum over input channels and taps, so the inner step is `CO` broadcast weights times `XW`
-//! contiguous inputs, fixed-size arrays the compiler turns into 8-wide multiply-adds (AVX2 under
+//! inputs (contiguous at stride 1, every other one at stride 2), fixed-size arrays the compiler turns into 8-wide multiply-adds (AVX2 under
 //! `-C target-cpu=native` / `x86-64-v3`). Interior tiles read the input rows in place; only edge
 //! tiles copy a zero-padded window. Per output element the sum runs bias, then input channels,
 //! rows, columns, as `conv2d_reference`, so the two agree to rounding (tested).
