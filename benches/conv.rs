@@ -41,7 +41,7 @@ fn bench(c: &mut Criterion) {
             }
             let run = |out: &mut [f32]| match kernel {
                 "reference" => conv2d_reference(black_box(&x), s, &layer, out, false, true),
-                "tiled" => conv2d_tiled(black_box(&x), s, &layer, out, false, true),
+                "tiled" => conv2d_tiled(black_box(&x), s, &layer, out, false, true, None),
                 _ => conv2d(black_box(&x), s, &layer, out, false, true),
             };
             let t = Instant::now();

@@ -51,15 +51,20 @@ impl Backbone for Timed<'_> {
     }
 }
 
+/// How the benchmark runs.
+#[derive(Clone, Copy, Debug)]
+pub struct Options {
+    pub repeat: u32,
+    pub backend: Backend,
+    /// The convs on two threads ([`crate::threads::TwoThreads`]).
+    pub two_threads: bool,
+    /// Every cell computed ([`Detector::set_dense`]) instead of the sparse default.
+    pub dense: bool,
+}
+
 /// Runs the benchmark and returns the report.
-pub fn bench(
-    model: &[u8],
-    root: &Path,
-    frames: std::ops::Range<u32>,
-    repeat: u32,
-    backend: Backend,
-    two_threads: bool,
-) -> Result<String, String> {
+pub fn bench(model: &[u8], root: &Path, frames: std::ops::Range<u32>, o: Options) -> Result<String, String> {
+    let Options { repeat, backend, two_threads, dense } = o;
     let caps = Capacities { max_sensors: 1, sweeps_per_sensor: 1, max_points_per_sweep: 16_384, max_detections: 500 };
     let need = arena_bytes(model, &caps).map_err(|e| e.to_string())?;
     let pts: Vec<_> =
@@ -71,7 +76,13 @@ pub fn bench(
     if two_threads {
         det.set_fork(&crate::threads::TwoThreads);
     }
-    let threads = if two_threads { "convs on two threads" } else { "one thread" };
+    det.set_dense(dense);
+    let threads = match (two_threads, dense) {
+        (false, false) => "one thread, sparse",
+        (true, false) => "convs on two threads, sparse",
+        (false, true) => "one thread, dense",
+        (true, true) => "convs on two threads, dense",
+    };
     match backend {
         Backend::Cpu => {
             let times = run_frames(&mut det, &pts, repeat, caps.max_detections)?;

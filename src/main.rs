@@ -125,6 +125,9 @@ enum Cmd {
         /// 1, or 2: the convs split their output channels over two threads (same results).
         #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=2))]
         threads: u32,
+        /// Compute every cell of every conv (the default skips the background: same results).
+        #[arg(long)]
+        dense: bool,
     },
     /// Write a synthetic dataset in the nuScenes v1.0-mini layout (no licence attached).
     Sim {
@@ -273,14 +276,15 @@ fn run(cli: Cli) -> Result<(), String> {
             eprintln!("wrote {}", out.display());
             Ok(())
         }
-        Cmd::Bench { model, astyx: root, frames, repeat, backend, peak, threads } => {
+        Cmd::Bench { model, astyx: root, frames, repeat, backend, peak, threads, dense } => {
             let root = root.or_else(astyx::default_root).ok_or("the Astyx dataset is absent: pass --astyx DIR")?;
             let (a, b) = parse_range(&frames)?;
             let bytes = std::fs::read(&model).map_err(|e| format!("{}: {e}", model.display()))?;
             if peak {
                 print!("{}", kpbev::peak::report(threads as usize, 1.0));
             }
-            let r = kpbev::bench::bench(&bytes, &root, a..b, repeat.max(1), backend, threads == 2)?;
+            let o = kpbev::bench::Options { repeat: repeat.max(1), backend, two_threads: threads == 2, dense };
+            let r = kpbev::bench::bench(&bytes, &root, a..b, o)?;
             print!("{r}");
             Ok(())
         }

@@ -26,14 +26,14 @@ fn exact_size_at_every_offset() {
 /// Pinned arena bytes of each reduced preset at `caps(2)`. A change here is a change of the
 /// memory contract: update the table only on purpose, and say so in the commit.
 const PINNED: [(&str, usize); 8] = [
-    ("pointpillars-ss", 11528383),
-    ("pointpillars-ms", 12842687),
-    ("kppillars-ss", 42776703),
-    ("kppillars-ms", 44140159),
-    ("kpbev-ss", 22031935),
-    ("kpbev-ms", 24136831),
-    ("kppillarsbev-ss", 53280191),
-    ("kppillarsbev-ms", 55434303),
+    ("pointpillars-ss", 11537599),
+    ("pointpillars-ms", 12854975),
+    ("kppillars-ss", 42785919),
+    ("kppillars-ms", 44152447),
+    ("kpbev-ss", 22041151),
+    ("kpbev-ms", 24149119),
+    ("kppillarsbev-ss", 53289407),
+    ("kppillarsbev-ms", 55446591),
 ];
 
 #[test]
@@ -141,37 +141,50 @@ fn formula(cfg: &kpbev_core::Config, caps: &Capacities, f16: bool) -> usize {
     .sum::<usize>();
     let hs = cfg.head_stride_log2 as usize;
     let hp = plane(hs);
+    // Every map: values, a byte per cell (its mask) and `mc` background floats.
+    let mc = (0..4)
+        .map(|st| (cfg.stage_out(st) + rc).max(cfg.stage_widths[st] as usize))
+        .chain([
+            cfg.stem_channels as usize,
+            cfg.fpn_channels as usize,
+            cfg.head_channels as usize,
+            cfg.num_classes as usize,
+            cfg.num_groups as usize * 6,
+        ])
+        .max()
+        .unwrap();
     let mut cnn = vec![
-        cfg.num_classes as usize * hp,
-        cfg.num_groups as usize * 6 * hp,
-        cfg.head_channels as usize * hp,
-        cfg.head_channels as usize * hp,
-        cfg.stem_channels as usize * plane(0),
-        cfg.stem_channels as usize * plane(0),
+        (cfg.num_classes as usize * hp, hp),
+        (cfg.num_groups as usize * 6 * hp, hp),
+        (cfg.head_channels as usize * hp, hp),
+        (cfg.head_channels as usize * hp, hp),
+        (cfg.stem_channels as usize * plane(0), plane(0)),
+        (cfg.stem_channels as usize * plane(0), plane(0)),
     ];
     let (mut t1, mut t2, mut x) = (0, 0, 0);
     for st in 0..4 {
         let concat = if st + 1 < scales { rc } else { 0 };
-        cnn.push((cfg.stage_out(st) + concat) * plane(st + 1));
+        cnn.push(((cfg.stage_out(st) + concat) * plane(st + 1), plane(st + 1)));
         t1 = t1.max(cfg.stage_widths[st] as usize * plane(st));
         t2 = t2.max(cfg.stage_widths[st] as usize * plane(st + 1));
         x = x.max(cfg.stage_out(st) * plane(st + 1));
     }
-    cnn.extend([t1, t2, x, x]);
+    cnn.extend([(t1, plane(0)), (t2, plane(1)), (x, plane(1)), (x, plane(1))]);
     let mut up = 0;
     for j in 0..4 {
         let l = if j >= cfg.head_stage() { cfg.fpn_channels as usize * plane(j + 1) } else { 0 };
         up = up.max(l);
-        cnn.push(l);
+        cnn.push((l, plane(j + 1)));
     }
-    cnn.push(up);
-    let mut cnn_bytes: usize = cnn.iter().map(|&l| pad(l * 4)).sum();
+    cnn.push((up, plane(1)));
+    let map = |(l, cells): (usize, usize)| if l == 0 { 0 } else { pad(l * 4) + pad(cells) + pad(mc * 4) };
+    let mut cnn_bytes: usize = cnn.into_iter().map(map).sum();
     cnn_bytes += pad(cfg.num_classes as usize * hp * 8)
         + pad(cfg.pre_nms_top_k as usize * 5 * 4)
         + pad(caps.max_detections as usize * 4);
     let mut total = pad(s * r * 16 * 8) + pad(s * 3 * 8) + pad(s * r * p * 16) + pad(w * e) + pad(b * 4);
     for i in 0..scales {
-        total += pad(rc * plane(i) * e);
+        total += pad(rc * plane(i) * e) + pad(plane(i));
     }
     total + point_phase.max(cnn_bytes) + 63
 }

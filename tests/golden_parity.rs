@@ -21,6 +21,7 @@ use kpbev_core::model::weights::{pack, weight_sizes, WeightCursor};
 use kpbev_core::nn::backbone::{backbone, dims, BackboneBuffers};
 use kpbev_core::nn::fpn::{fpn, FpnBuffers};
 use kpbev_core::nn::head::{heads, HeadBuffers};
+use kpbev_core::nn::sparse::{mark_nonzero, Exec, Map, View};
 use kpbev_core::point::kpconv::Rows;
 use kpbev_core::point::preprocess::{preprocess, PreBuffers};
 use kpbev_core::post::decode::{decode, DecodeBuffers};
@@ -161,6 +162,16 @@ fn check_boxes(r: &mut Report, what: &str, got: &[f32], want: &[f32]) {
     }
     r.rows.push((format!("{what} ({ng} boxes; centre/score/size/yaw)"), Err { abs: worst[0], scaled: worst[1] }, 0.0));
     r.rows.push((format!("{what} sizes, yaw"), Err { abs: worst[2], scaled: worst[3] }, 0.0));
+}
+
+/// A map run dense: no mask or background.
+fn dense(x: &mut Vec<f32>) -> Map<'_> {
+    Map { x: x.as_mut_slice(), mask: &mut [], bg: &mut [] }
+}
+
+/// A map with its own mask and background.
+fn m<'a>(x: &'a mut Vec<f32>, s: &'a mut (Vec<u8>, Vec<f32>)) -> Map<'a> {
+    Map { x: x.as_mut_slice(), mask: s.0.as_mut_slice(), bg: s.1.as_mut_slice() }
 }
 
 fn caps() -> Capacities {
@@ -353,22 +364,36 @@ fn stage_by_stage(r: &mut Report, cfg: &Config, model: &[u8], g: &HashMap<&str, 
         (vec![0f32; stage_len(0)], vec![0f32; stage_len(1)], vec![0f32; stage_len(2)], vec![0f32; stage_len(3)]);
     let (mut stem_a, mut stem_b) = (vec![0f32; sc * h0 * w0], vec![0f32; sc * h0 * w0]);
     let (mut t1, mut t2, mut x0, mut x1) = (vec![0f32; big], vec![0f32; big], vec![0f32; big], vec![0f32; big]);
-    let grid_refs: Vec<&[f32]> = grids.iter().map(|v| v.as_slice()).collect();
+    // The backbone runs sparse (masks from the grids' nonzero cells), so the golden files also
+    // check the sparse path; FPN and heads below start from the reference's dense maps.
+    let masks: Vec<Vec<u8>> = (0..grids.len())
+        .map(|i| {
+            let (h, w) = dims(cfg, i);
+            let mut m = vec![0u8; h * w];
+            mark_nonzero(&grids[i], rc, h * w, &mut m);
+            m
+        })
+        .collect();
+    let grid_refs: Vec<View<'_>> =
+        grids.iter().zip(masks.iter()).map(|(v, m)| View { x: v.as_slice(), mask: m, bg: &[] }).collect();
+    let side = |_| (vec![0u8; h0 * w0], vec![0f32; 1024]);
+    let mut sides: Vec<(Vec<u8>, Vec<f32>)> = (0..10).map(side).collect();
     {
+        let [a, b, c, d, e, f, g2, h, i, j] = &mut sides[..] else { unreachable!() };
         let mut buf = BackboneBuffers {
-            stem: [&mut stem_a, &mut stem_b],
-            stage_out: [&mut s0, &mut s1, &mut s2, &mut s3],
-            t1: &mut t1,
-            t2: &mut t2,
-            x: [&mut x0, &mut x1],
+            stem: [m(&mut stem_a, a), m(&mut stem_b, b)],
+            stage_out: [m(&mut s0, c), m(&mut s1, d), m(&mut s2, e), m(&mut s3, f)],
+            t1: m(&mut t1, g2),
+            t2: m(&mut t2, h),
+            x: [m(&mut x0, i), m(&mut x1, j)],
         };
-        backbone(cfg, &grid_refs, &mut wc, &mut buf, None).expect("backbone");
+        backbone(cfg, &grid_refs, &mut wc, &mut buf, Exec { fork: None, sparse: true }).expect("backbone");
         for s in 0..STAGES {
             let (h, w) = dims(cfg, s + 1);
             let len = cfg.stage_out(s) * h * w;
             r.check(
                 &format!("backbone.stage.{s}"),
-                &buf.stage_out[s][..len],
+                &buf.stage_out[s].x[..len],
                 g[format!("backbone.stage.{s}").as_str()],
                 1e-4,
             );
@@ -395,12 +420,12 @@ fn stage_by_stage(r: &mut Report, cfg: &Config, model: &[u8], g: &HashMap<&str, 
     let mut up = vec![0f32; level_len(0)];
     {
         let [a, bb, c, d] = &mut stages[..] else { unreachable!() };
-        let stage_refs: [&mut [f32]; STAGES] =
-            [a.as_mut_slice(), bb.as_mut_slice(), c.as_mut_slice(), d.as_mut_slice()];
-        let mut buf = FpnBuffers { level: [&mut l0, &mut l1, &mut l2, &mut l3], up: &mut up };
-        fpn(cfg, &stage_refs, &mut wc, &mut buf, None).expect("fpn");
+        let stage_refs: [Map<'_>; STAGES] = [dense(a), dense(bb), dense(c), dense(d)];
+        let mut buf =
+            FpnBuffers { level: [dense(&mut l0), dense(&mut l1), dense(&mut l2), dense(&mut l3)], up: dense(&mut up) };
+        fpn(cfg, &stage_refs, &mut wc, &mut buf, Exec::DENSE).expect("fpn");
         for j in hs..STAGES {
-            r.check(&format!("fpn.level.{j}"), &buf.level[j][..], g[format!("fpn.level.{j}").as_str()], 1e-4);
+            r.check(&format!("fpn.level.{j}"), &buf.level[j].x[..], g[format!("fpn.level.{j}").as_str()], 1e-4);
         }
     }
 
@@ -413,8 +438,10 @@ fn stage_by_stage(r: &mut Report, cfg: &Config, model: &[u8], g: &HashMap<&str, 
     let (mut ta, mut tb) = (vec![0f32; hc * plane], vec![0f32; hc * plane]);
     let (mut cls, mut reg) = (vec![0f32; nc * plane], vec![0f32; groups * 6 * plane]);
     {
-        let mut buf = HeadBuffers { tower: [&mut ta, &mut tb], cls: &mut cls, reg: &mut reg };
-        heads(cfg, g[format!("fpn.level.{hs}").as_str()], &mut wc, &mut buf, None).expect("heads");
+        let mut buf =
+            HeadBuffers { tower: [dense(&mut ta), dense(&mut tb)], cls: dense(&mut cls), reg: dense(&mut reg) };
+        let x = View { x: g[format!("fpn.level.{hs}").as_str()], mask: &[], bg: &[] };
+        heads(cfg, x, &mut wc, &mut buf, Exec::DENSE).expect("heads");
     }
     r.check("heads.cls", &cls, g["heads.cls"], 1e-4);
     r.check("heads.reg", &reg, g["heads.reg"], 1e-4);

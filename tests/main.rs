@@ -9,6 +9,7 @@ mod core_arena;
 mod core_bad_input;
 mod core_determinism;
 mod core_f16;
+mod core_sparse;
 mod core_stages;
 mod core_threads;
 mod core_zero_heap;

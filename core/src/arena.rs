@@ -18,6 +18,7 @@ use crate::model::weights::{weight_sizes, WeightDtype};
 use crate::nn::backbone::BackboneBuffers;
 use crate::nn::fpn::FpnBuffers;
 use crate::nn::head::HeadBuffers;
+use crate::nn::sparse::Map;
 use crate::post::decode::DecodeBuffers;
 
 /// Alignment of every region.
@@ -50,6 +51,10 @@ pub struct Sizes {
     pub pre_channels: usize,
     pub anchors: [usize; MAX_SCALES],
     pub grid_len: [usize; MAX_SCALES],
+    /// Cells of the plane at each scale 0 ..= 4 (scales past the model's: 0).
+    pub cells: [usize; STAGES + 1],
+    /// Background entries each map keeps: its most channels.
+    pub map_channels: usize,
     pub index_slots: usize,
     pub max_neighbors: usize,
     pub acc_len: usize,
@@ -68,6 +73,8 @@ pub struct Sizes {
     pub tower_len: usize,
     pub cls_len: usize,
     pub reg_len: usize,
+    /// Cells of the head maps.
+    pub head_cells: usize,
     pub cand_len: usize,
     pub top_k: usize,
     /// Bytes of the phase region: the larger of the two phases.
@@ -127,6 +134,10 @@ impl Sizes {
         let ws = weight_sizes(cfg)?;
 
         let plane = |s: usize| mul(g.width(s), g.height(s));
+        let mut cells = [0; STAGES + 1];
+        for (s, c) in cells.iter_mut().enumerate() {
+            *c = plane(s)?;
+        }
         let stem_len = mul(cfg.stem_channels as usize, plane(0)?)?;
         let mut stage_len = [0; STAGES];
         let (mut t1_len, mut t2_len, mut x_len) = (0, 0, 0);
@@ -149,6 +160,18 @@ impl Sizes {
         let tower_len = mul(cfg.head_channels as usize, hp)?;
         let cls_len = mul(cfg.num_classes as usize, hp)?;
         let reg_len = mul(cfg.num_groups as usize * REG_OUTPUTS, hp)?;
+        let widest = (0..STAGES).map(|s| (cfg.stage_out(s) + rc).max(cfg.stage_widths[s] as usize)).max();
+        let map_channels = [
+            widest.unwrap_or(0),
+            cfg.stem_channels as usize,
+            f,
+            cfg.head_channels as usize,
+            cfg.num_classes as usize,
+            cfg.num_groups as usize * REG_OUTPUTS,
+        ]
+        .into_iter()
+        .max()
+        .unwrap_or(0);
         let mut s = Sizes {
             sensors,
             rings,
@@ -159,6 +182,8 @@ impl Sizes {
             pre_channels,
             anchors,
             grid_len,
+            cells,
+            map_channels,
             index_slots: slots_for(points),
             max_neighbors: cfg.max_neighbors as usize,
             acc_len,
@@ -177,6 +202,7 @@ impl Sizes {
             tower_len,
             cls_len,
             reg_len,
+            head_cells: hp,
             cand_len: cls_len,
             top_k: cfg.pre_nms_top_k as usize,
             phase_bytes: 0,
@@ -257,6 +283,8 @@ pub struct Persistent<'b, T> {
     pub weights: &'b mut [T],
     pub biases: &'b mut [f32],
     pub grids: [&'b mut [T]; MAX_SCALES],
+    /// Per scale, one byte per cell: nonzero where the grid may be nonzero (sparse execution).
+    pub grid_mask: [&'b mut [u8]; MAX_SCALES],
     pub phase: &'b mut [u8],
 }
 
@@ -280,8 +308,10 @@ pub fn carve_persistent<'b, T: Pod>(c: &mut Carver<'b>, s: &Sizes) -> Result<Per
     let biases = c.take(s.biases)?;
     let grids =
         [typed(c, s.grid_len[0])?, typed(c, s.grid_len[1])?, typed(c, s.grid_len[2])?, typed(c, s.grid_len[3])?];
+    let cells = |i: usize| if s.grid_len[i] > 0 { s.cells[i] } else { 0 };
+    let grid_mask = [c.take(cells(0))?, c.take(cells(1))?, c.take(cells(2))?, c.take(cells(3))?];
     let phase = c.take(s.phase_bytes)?;
-    Ok(Persistent { meta, sensors, points, weights, biases, grids, phase })
+    Ok(Persistent { meta, sensors, points, weights, biases, grids, grid_mask, phase })
 }
 
 /// Buffers of the point stages: aggregation, preprocessing, anchors, renderers.
@@ -360,24 +390,43 @@ pub struct CnnPhase<'b> {
     pub decode: DecodeBuffers<'b>,
 }
 
+/// A map of `len` values over `cells` cells, with its mask and background.
+fn map<'b>(c: &mut Carver<'b>, s: &Sizes, len: usize, cells: usize) -> Result<Map<'b>, Error> {
+    let cells = if len > 0 { cells } else { 0 };
+    Ok(Map { x: c.take(len)?, mask: c.take(cells)?, bg: c.take(if len > 0 { s.map_channels } else { 0 })? })
+}
+
 /// Carves the CNN buffers from the phase region. The head maps come first after the backbone
 /// buffers' fixed order, so `Detector::head_maps` can find them after `detect`.
 pub fn carve_cnn<'b>(c: &mut Carver<'b>, s: &Sizes) -> Result<CnnPhase<'b>, Error> {
+    let n = &s.cells;
+    let hc = s.head_cells;
     let head = HeadBuffers {
-        cls: c.take(s.cls_len)?,
-        reg: c.take(s.reg_len)?,
-        tower: [c.take(s.tower_len)?, c.take(s.tower_len)?],
+        cls: map(c, s, s.cls_len, hc)?,
+        reg: map(c, s, s.reg_len, hc)?,
+        tower: [map(c, s, s.tower_len, hc)?, map(c, s, s.tower_len, hc)?],
     };
     let backbone = BackboneBuffers {
-        stem: [c.take(s.stem_len)?, c.take(s.stem_len)?],
-        stage_out: [c.take(s.stage_len[0])?, c.take(s.stage_len[1])?, c.take(s.stage_len[2])?, c.take(s.stage_len[3])?],
-        t1: c.take(s.t1_len)?,
-        t2: c.take(s.t2_len)?,
-        x: [c.take(s.x_len)?, c.take(s.x_len)?],
+        stem: [map(c, s, s.stem_len, n[0])?, map(c, s, s.stem_len, n[0])?],
+        stage_out: [
+            map(c, s, s.stage_len[0], n[1])?,
+            map(c, s, s.stage_len[1], n[2])?,
+            map(c, s, s.stage_len[2], n[3])?,
+            map(c, s, s.stage_len[3], n[4])?,
+        ],
+        // t1 holds a stride-1 bottleneck conv's output at a stage's input scale (0 at most).
+        t1: map(c, s, s.t1_len, n[0])?,
+        t2: map(c, s, s.t2_len, n[1])?,
+        x: [map(c, s, s.x_len, n[1])?, map(c, s, s.x_len, n[1])?],
     };
     let fpn = FpnBuffers {
-        level: [c.take(s.level_len[0])?, c.take(s.level_len[1])?, c.take(s.level_len[2])?, c.take(s.level_len[3])?],
-        up: c.take(s.up_len)?,
+        level: [
+            map(c, s, s.level_len[0], n[1])?,
+            map(c, s, s.level_len[1], n[2])?,
+            map(c, s, s.level_len[2], n[3])?,
+            map(c, s, s.level_len[3], n[4])?,
+        ],
+        up: map(c, s, s.up_len, n[1])?,
     };
     let decode =
         DecodeBuffers { keys: c.take(s.cand_len)?, boxes: c.take(mul(s.top_k, 5)?)?, keep: c.take(s.max_detections)? };

@@ -23,6 +23,7 @@ use crate::model::weights::{pack, WeightCursor, WeightDtype};
 use crate::nn::backbone::backbone;
 use crate::nn::fpn::fpn;
 use crate::nn::head::heads;
+use crate::nn::sparse::{Exec, View};
 use crate::num::Elem;
 use crate::point::kpconv::Rows;
 use crate::point::preprocess::{preprocess, PreBuffers};
@@ -30,7 +31,7 @@ use crate::post::decode::decode;
 pub use crate::post::decode::Detection;
 use crate::render::kpbev::{render_kpbev, KpbevBuffers, KpbevLayers};
 use crate::render::pillars::render_pillars;
-use crate::render::scatter;
+use crate::render::{mark, scatter};
 use crate::stats::{FrameStats, StageTimes};
 
 /// A monotonic clock the integrator hands in for per-stage timing (no std needed).
@@ -66,6 +67,7 @@ pub struct Detector<'a> {
     times: StageTimes,
     clock: Option<&'a dyn Clock>,
     fork: Option<&'a dyn crate::par::Fork>,
+    dense: bool,
     backbone: Option<&'a mut dyn Backbone>,
     _not_sync: PhantomData<Cell<()>>,
 }
@@ -94,6 +96,7 @@ impl<'a> Detector<'a> {
             times: StageTimes::default(),
             clock: None,
             fork: None,
+            dense: false,
             backbone: None,
             _not_sync: PhantomData,
         };
@@ -151,6 +154,13 @@ impl<'a> Detector<'a> {
     /// results to the bit); without it everything runs on the calling thread.
     pub fn set_fork(&mut self, fork: &'a dyn crate::par::Fork) {
         self.fork = Some(fork);
+    }
+
+    /// With `dense`, the CPU convs compute every cell; by default (false) they compute only the
+    /// cells near occupied grid cells (and the map borders) and fill the rest with each map's
+    /// background, the same result (`nn::sparse`).
+    pub fn set_dense(&mut self, dense: bool) {
+        self.dense = dense;
     }
 
     /// Runs backbone, FPN and heads on `backbone` instead of the CPU from the next `detect` on
@@ -263,6 +273,7 @@ impl<'a> Detector<'a> {
         };
         let mut wc = WeightCursor::new(&*per.weights, &*per.biases);
         let mut grids = per.grids;
+        let mut grid_mask = per.grid_mask;
         let phase = per.phase;
 
         // Point stages.
@@ -313,7 +324,7 @@ impl<'a> Detector<'a> {
             let feat = Rows { data: &*pp.feat, stride: cp, offset: 0, channels: cp };
             let rc = cfg.render_channels as usize;
             let k = cfg.kernel_points as usize;
-            for (i, grid) in grids.iter_mut().enumerate().take(cfg.num_scales()) {
+            for (i, (grid, mask)) in grids.iter_mut().zip(grid_mask.iter_mut()).enumerate().take(cfg.num_scales()) {
                 let ts = now();
                 grid.fill(T::default());
                 let mut table = CellTable::new(&mut *pp.tab_keys, &mut *pp.tab_vals);
@@ -370,6 +381,7 @@ impl<'a> Detector<'a> {
                     }
                 }
                 scatter(&anchors, pp.anchor_feat, rc, grid);
+                mark(&anchors, mask);
                 if let Some(t) = times.rendering_ns.get_mut(i) {
                     *t = now().saturating_sub(ts);
                 }
@@ -383,20 +395,23 @@ impl<'a> Detector<'a> {
         let g: [&[T]; 4] = [&*grids[0], &*grids[1], &*grids[2], &*grids[3]];
         let th;
         if let Some(plugin) = self.backbone.as_deref_mut() {
-            plugin.forward(&cfg, T::grids(g), cnn.head.cls, cnn.head.reg)?;
+            plugin.forward(&cfg, T::grids(g), cnn.head.cls.x, cnn.head.reg.x)?;
             th = now();
             times.backbone_ns = th.saturating_sub(tb);
         } else {
-            backbone(&cfg, &g, &mut wc, &mut cnn.backbone, self.fork)?;
-            fpn(&cfg, &cnn.backbone.stage_out, &mut wc, &mut cnn.fpn, self.fork)?;
+            let ex = Exec { fork: self.fork, sparse: !self.dense };
+            let view = |i: usize| View { x: g[i], mask: &*grid_mask[i], bg: &[] };
+            let gv = [view(0), view(1), view(2), view(3)];
+            backbone(&cfg, &gv, &mut wc, &mut cnn.backbone, ex)?;
+            fpn(&cfg, &cnn.backbone.stage_out, &mut wc, &mut cnn.fpn, ex)?;
             th = now();
             times.backbone_ns = th.saturating_sub(tb);
-            let x = cnn.fpn.level.get(cfg.head_stage()).map(|l| &**l).unwrap_or(&[]);
-            heads(&cfg, x, &mut wc, &mut cnn.head, self.fork)?;
+            let x = cnn.fpn.level.get(cfg.head_stage()).map_or(View { x: &[], mask: &[], bg: &[] }, |l| l.view());
+            heads(&cfg, x, &mut wc, &mut cnn.head, ex)?;
         }
         let tn = now();
         times.heads_ns = tn.saturating_sub(th);
-        let kept = decode(&cfg, &*cnn.head.cls, &*cnn.head.reg, cnn.decode, out, &mut stats);
+        let kept = decode(&cfg, &*cnn.head.cls.x, &*cnn.head.reg.x, cnn.decode, out, &mut stats);
         let te = now();
         times.nms_ns = te.saturating_sub(tn);
         times.total_ns = te.saturating_sub(t0);
@@ -413,6 +428,6 @@ impl<'a> Detector<'a> {
         let per = carve_persistent::<u8>(&mut c, &sizes).ok()?;
         let mut cc = Carver::new(per.phase);
         let cnn = carve_cnn(&mut cc, &sizes).ok()?;
-        Some((&*cnn.head.cls, &*cnn.head.reg))
+        Some((&*cnn.head.cls.x, &*cnn.head.reg.x))
     }
 }

@@ -2,9 +2,11 @@
 //! into the output (residual add) and ReLU. [`conv2d_reference`] is the oracle: a direct conv
 //! written as row-wise multiply-adds. [`conv2d`] dispatches 1×1 and 3×3 convs at stride 1 or
 //! 2 over f32 maps to the fast kernel of `conv_fast.rs`, other stride-1 convs (f16 grids) to
-//! the register-tiled kernel of `conv_tiled.rs`, both tested against the oracle.
+//! the register-tiled kernel of `conv_tiled.rs`, both tested against the oracle. Both can skip
+//! background tiles (`sparse.rs`).
 
 use crate::model::weights::Packed;
+use crate::nn::sparse::Skip;
 use crate::num::Elem;
 
 /// Output size of a `k`×`k` conv with padding `k/2` and `stride` over `n` inputs.
@@ -35,6 +37,7 @@ pub fn conv2d_par<I: Elem, T: Elem>(
     accumulate: bool,
     relu: bool,
     fork: Option<&dyn crate::par::Fork>,
+    skip: Option<Skip<'_>>,
 ) {
     let (oh, ow) = (out_size(s.h, s.k, s.stride), out_size(s.w, s.k, s.stride));
     let per_out = layer.c_in * s.k * s.k;
@@ -51,12 +54,15 @@ pub fn conv2d_par<I: Elem, T: Elem>(
         _ => None,
     };
     let Some((f, (wa, wb), (ba, bb), (oa, ob))) = split else {
-        conv2d(x, s, layer, out, accumulate, relu);
+        conv2d_skip(x, s, layer, out, accumulate, relu, skip);
         return;
     };
     let la = Packed { w: wa, bias: ba, kernel_points: &[], c_in: layer.c_in, c_out: half };
     let lb = Packed { w: wb, bias: bb, kernel_points: &[], c_in: layer.c_in, c_out: layer.c_out - half };
-    f.join(&mut || conv2d(x, s, &la, oa, accumulate, relu), &mut || conv2d(x, s, &lb, ob, accumulate, relu));
+    let sb = skip.map(|k| k.from_channel(half));
+    f.join(&mut || conv2d_skip(x, s, &la, oa, accumulate, relu, skip), &mut || {
+        conv2d_skip(x, s, &lb, ob, accumulate, relu, sb)
+    });
 }
 
 /// `out (+)= conv(x)` then optional ReLU. `x` is `[c_in, h, w]`, `out` `[c_out, oh, ow]`.
@@ -69,15 +75,29 @@ pub fn conv2d<I: Elem, T: Elem>(
     accumulate: bool,
     relu: bool,
 ) {
+    conv2d_skip(x, s, layer, out, accumulate, relu, None);
+}
+
+/// [`conv2d`] that writes `skip`'s background into output tiles its mask leaves out (the
+/// fast and tiled kernels; the reference computes every cell).
+pub fn conv2d_skip<I: Elem, T: Elem>(
+    x: &[I],
+    s: ConvShape,
+    layer: &Packed<'_, T>,
+    out: &mut [f32],
+    accumulate: bool,
+    relu: bool,
+    skip: Option<Skip<'_>>,
+) {
     if s.stride <= 2 {
         if let Some(xf) = I::as_f32(x) {
-            if crate::nn::conv_fast::conv2d_fast(xf, s, layer, out, accumulate, relu) {
+            if crate::nn::conv_fast::conv2d_fast(xf, s, layer, out, accumulate, relu, skip) {
                 return;
             }
         }
     }
     if s.stride == 1 && s.k <= crate::nn::conv_tiled::MAX_K {
-        crate::nn::conv_tiled::conv2d_tiled(x, s, layer, out, accumulate, relu);
+        crate::nn::conv_tiled::conv2d_tiled(x, s, layer, out, accumulate, relu, skip);
     } else {
         conv2d_reference(x, s, layer, out, accumulate, relu);
     }

@@ -8,6 +8,7 @@
 
 use crate::model::weights::Packed;
 use crate::nn::conv::{out_size, ConvShape};
+use crate::nn::sparse::Skip;
 use crate::num::Elem;
 
 /// Output channels per tile.
@@ -23,12 +24,13 @@ pub fn conv2d_fast<T: Elem>(
     out: &mut [f32],
     accumulate: bool,
     relu: bool,
+    skip: Option<Skip<'_>>,
 ) -> bool {
     match (s.k, s.stride) {
-        (3, 1) => run::<T, 3, 9, 1, { XW + 2 }>(x, s, layer, out, accumulate, relu),
-        (1, 1) => run::<T, 1, 1, 1, XW>(x, s, layer, out, accumulate, relu),
-        (3, 2) => run::<T, 3, 9, 2, { 2 * XW + 1 }>(x, s, layer, out, accumulate, relu),
-        (1, 2) => run::<T, 1, 1, 2, { 2 * XW - 1 }>(x, s, layer, out, accumulate, relu),
+        (3, 1) => run::<T, 3, 9, 1, { XW + 2 }>(x, s, layer, out, accumulate, relu, skip),
+        (1, 1) => run::<T, 1, 1, 1, XW>(x, s, layer, out, accumulate, relu, skip),
+        (3, 2) => run::<T, 3, 9, 2, { 2 * XW + 1 }>(x, s, layer, out, accumulate, relu, skip),
+        (1, 2) => run::<T, 1, 1, 2, { 2 * XW - 1 }>(x, s, layer, out, accumulate, relu, skip),
         _ => return false,
     }
     true
@@ -51,7 +53,8 @@ static ZERO: [f32; 2 * XW + 1] = [0.0; 2 * XW + 1];
 
 /// `K`×`K` taps (`KK` = K²) at stride `S`; `WIN` = (XW − 1)·S + K input columns per tile row.
 /// Full blocks of `CO` output channels here; the last `c_out mod CO` channels go to the
-/// reference kernel (stride 2) or the tiled one (stride 1).
+/// reference kernel (stride 2) or the tiled one (stride 1). Tiles `skip` leaves out get its
+/// background.
 fn run<T: Elem, const K: usize, const KK: usize, const S: usize, const WIN: usize>(
     x: &[f32],
     s: ConvShape,
@@ -59,6 +62,7 @@ fn run<T: Elem, const K: usize, const KK: usize, const S: usize, const WIN: usiz
     out: &mut [f32],
     accumulate: bool,
     relu: bool,
+    skip: Option<Skip<'_>>,
 ) {
     let ConvShape { h, w, .. } = s;
     let (c_in, c_out) = (layer.c_in, layer.c_out);
@@ -74,6 +78,9 @@ fn run<T: Elem, const K: usize, const KK: usize, const S: usize, const WIN: usiz
         for oy in 0..oh {
             for ox0 in (0..ow).step_by(XW) {
                 let nx = XW.min(ow - ox0);
+                if skip.is_some_and(|k| k.fill(out, plane, oy * ow + ox0, nx, co0, CO)) {
+                    continue;
+                }
                 let mut acc = [[0.0f32; XW]; CO];
                 for (c, a) in acc.iter_mut().enumerate() {
                     let b = layer.bias.get(co0 + c).copied().unwrap_or(0.0);
@@ -153,7 +160,8 @@ fn run<T: Elem, const K: usize, const KK: usize, const S: usize, const WIN: usiz
         };
         if let Some(o) = out.get_mut(full * plane..) {
             if S == 1 {
-                crate::nn::conv_tiled::conv2d_tiled(x, s, &rest, o, accumulate, relu);
+                let skip = skip.map(|k| k.from_channel(full));
+                crate::nn::conv_tiled::conv2d_tiled(x, s, &rest, o, accumulate, relu, skip);
             } else {
                 crate::nn::conv::conv2d_reference(x, s, &rest, o, accumulate, relu);
             }
@@ -211,13 +219,13 @@ mod tests {
             for (accumulate, relu) in [(false, false), (true, true), (false, true), (true, false)] {
                 let old: Vec<f32> = (0..n_out).map(|_| rnd()).collect();
                 let (mut a, mut r) = (old.clone(), old.clone());
-                assert!(conv2d_fast(&x, s, &l32, &mut a, accumulate, relu));
+                assert!(conv2d_fast(&x, s, &l32, &mut a, accumulate, relu, None));
                 conv2d_reference(&x, s, &l32, &mut r, accumulate, relu);
                 for (u, v) in a.iter().zip(r.iter()) {
                     assert!((u - v).abs() <= 1e-5 * v.abs().max(1.0), "{u} vs {v} ({c_in} {c_out} {h} {w} {k} {st})");
                 }
                 let (mut a, mut r) = (old.clone(), old.clone());
-                assert!(conv2d_fast(&x, s, &l16, &mut a, accumulate, relu));
+                assert!(conv2d_fast(&x, s, &l16, &mut a, accumulate, relu, None));
                 conv2d_reference(&x, s, &l16, &mut r, accumulate, relu);
                 for (u, v) in a.iter().zip(r.iter()) {
                     assert!((u - v).abs() <= 1e-5 * v.abs().max(1.0), "f16 weights: {u} vs {v}");
@@ -231,7 +239,8 @@ mod tests {
             &layer,
             &mut [0.0; 25],
             false,
-            false
+            false,
+            None
         ));
     }
 }

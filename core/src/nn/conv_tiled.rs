@@ -6,6 +6,7 @@
 
 use crate::model::weights::Packed;
 use crate::nn::conv::{out_size, ConvShape};
+use crate::nn::sparse::Skip;
 use crate::num::Elem;
 
 /// Output channels per tile.
@@ -15,7 +16,7 @@ pub const XW: usize = 16;
 /// Largest kernel the tiled path takes.
 pub const MAX_K: usize = 3;
 
-/// Stride-1 `k`×`k` conv (`k ≤ 3`) with padding `k/2`; see `conv2d`.
+/// Stride-1 `k`×`k` conv (`k ≤ 3`) with padding `k/2`; see `conv2d_skip`.
 pub fn conv2d_tiled<I: Elem, T: Elem>(
     x: &[I],
     s: ConvShape,
@@ -23,6 +24,7 @@ pub fn conv2d_tiled<I: Elem, T: Elem>(
     out: &mut [f32],
     accumulate: bool,
     relu: bool,
+    skip: Option<Skip<'_>>,
 ) {
     let ConvShape { h, w, k, .. } = s;
     let (c_in, c_out) = (layer.c_in, layer.c_out);
@@ -37,6 +39,10 @@ pub fn conv2d_tiled<I: Elem, T: Elem>(
             let mut ox0 = 0;
             while ox0 < ow {
                 let nx = XW.min(ow - ox0);
+                if skip.is_some_and(|k| k.fill(out, plane, oy * ow + ox0, nx, co0, nco)) {
+                    ox0 += XW;
+                    continue;
+                }
                 let mut acc = [[0.0f32; XW]; CO];
                 for (c, a) in acc.iter_mut().enumerate().take(nco) {
                     let b = layer.bias.get(co0 + c).copied().unwrap_or(0.0);
@@ -138,7 +144,7 @@ mod tests {
             for (accumulate, relu) in [(false, false), (true, true), (false, true)] {
                 let old: Vec<f32> = (0..c_out * h * w).map(|_| rnd()).collect();
                 let (mut a, mut r) = (old.clone(), old.clone());
-                conv2d_tiled(&x, s, &layer, &mut a, accumulate, relu);
+                conv2d_tiled(&x, s, &layer, &mut a, accumulate, relu, None);
                 conv2d_reference(&x, s, &layer, &mut r, accumulate, relu);
                 for (u, v) in a.iter().zip(r.iter()) {
                     assert!((u - v).abs() <= 1e-5 * v.abs().max(1.0), "{u} vs {v} ({c_in} {c_out} {h} {w} {k})");

@@ -6,15 +6,15 @@ use crate::error::Error;
 use crate::model::config::{Config, STAGES};
 use crate::model::weights::WeightCursor;
 use crate::nn::backbone::dims;
-use crate::nn::conv::{conv2d_par, ConvShape};
+use crate::nn::conv::ConvShape;
+use crate::nn::sparse::{conv, Exec, Map};
 use crate::num::Elem;
-use crate::par::Fork;
 
-/// FPN buffers: one output per level `j` (`[F, H_{j+1}·W_{j+1}]`, unused below the head
+/// FPN maps: one output per level `j` (`[F, H_{j+1}·W_{j+1}]`, unused below the head
 /// stage) and the upsampling scratch.
 pub struct FpnBuffers<'b> {
-    pub level: [&'b mut [f32]; STAGES],
-    pub up: &'b mut [f32],
+    pub level: [Map<'b>; STAGES],
+    pub up: Map<'b>,
 }
 
 /// `dst [c, 2h, 2w]` = nearest ×2 upsampling of `src [c, h, w]`.
@@ -31,13 +31,35 @@ pub fn upsample2(src: &[f32], c: usize, h: usize, w: usize, dst: &mut [f32]) {
     }
 }
 
+/// [`upsample2`] of a map: its mask too (sparse), the same background.
+fn upsample_map(src: &Map<'_>, c: usize, h: usize, w: usize, dst: &mut Map<'_>, ex: Exec<'_>) {
+    upsample2(src.x, c, h, w, dst.x);
+    if ex.sparse {
+        let Some(m) = src.mask.get(..h * w) else { return };
+        for y in 0..2 * h {
+            let (Some(srow), Some(drow)) =
+                (m.get(y / 2 * w..y / 2 * w + w), dst.mask.get_mut(y * 2 * w..y * 2 * w + 2 * w))
+            else {
+                return;
+            };
+            for (pair, v) in drow.chunks_exact_mut(2).zip(srow.iter()) {
+                pair[0] = *v;
+                pair[1] = *v;
+            }
+        }
+        for (d, v) in dst.bg.iter_mut().zip(src.bg.iter()).take(c) {
+            *d = *v;
+        }
+    }
+}
+
 /// Runs the FPN over the stage outputs; the result is `buf.level[head_stage]`.
 pub fn fpn<T: Elem>(
     cfg: &Config,
-    stages: &[&mut [f32]; STAGES],
+    stages: &[Map<'_>; STAGES],
     wc: &mut WeightCursor<'_, T>,
     buf: &mut FpnBuffers<'_>,
-    par: Option<&dyn Fork>,
+    ex: Exec<'_>,
 ) -> Result<(), Error> {
     let f = cfg.fpn_channels as usize;
     let h = cfg.head_stage();
@@ -45,19 +67,19 @@ pub fn fpn<T: Elem>(
     let (th, tw) = dims(cfg, top + 1);
     let lat = wc.conv(cfg.stage_out(top), f, 1)?;
     if let (Some(src), Some(dst)) = (stages.get(top), buf.level.get_mut(top)) {
-        conv2d_par(src, ConvShape { h: th, w: tw, k: 1, stride: 1 }, &lat, dst, false, false, par);
+        conv(src.view(), ConvShape { h: th, w: tw, k: 1, stride: 1 }, &lat, dst, false, false, ex);
     }
     for j in (h..top).rev() {
         let (ah, aw) = dims(cfg, j + 2);
         let (oh, ow) = dims(cfg, j + 1);
         let (lower, upper) = buf.level.split_at_mut(j + 1);
         let (Some(above), Some(dst)) = (upper.first(), lower.get_mut(j)) else { break };
-        upsample2(above, f, ah, aw, buf.up);
+        upsample_map(above, f, ah, aw, &mut buf.up, ex);
         let up = wc.conv(f, f, 3)?;
-        conv2d_par(&*buf.up, ConvShape { h: oh, w: ow, k: 3, stride: 1 }, &up, dst, false, true, par);
+        conv(buf.up.view(), ConvShape { h: oh, w: ow, k: 3, stride: 1 }, &up, dst, false, true, ex);
         let lat = wc.conv(cfg.stage_out(j), f, 1)?;
         if let Some(src) = stages.get(j) {
-            conv2d_par(src, ConvShape { h: oh, w: ow, k: 1, stride: 1 }, &lat, dst, true, false, par);
+            conv(src.view(), ConvShape { h: oh, w: ow, k: 1, stride: 1 }, &lat, dst, true, false, ex);
         }
     }
     Ok(())

@@ -6,26 +6,36 @@ use crate::error::Error;
 use crate::model::config::{Config, REG_OUTPUTS};
 use crate::model::weights::WeightCursor;
 use crate::nn::backbone::dims;
-use crate::nn::conv::{conv2d_par, ConvShape};
+use crate::nn::conv::ConvShape;
+use crate::nn::sparse::{conv, Exec, Map, View};
 use crate::num::Elem;
-use crate::par::Fork;
 
-/// Head buffers: tower ping-pong, and the head maps every backend writes.
+/// Head maps: tower ping-pong, and the head maps every backend writes.
 pub struct HeadBuffers<'b> {
-    pub tower: [&'b mut [f32]; 2],
+    pub tower: [Map<'b>; 2],
     /// `[num_classes, Hh·Wh]` classification logits, classes in id order.
-    pub cls: &'b mut [f32],
+    pub cls: Map<'b>,
     /// `[num_groups · 6, Hh·Wh]` raw (standardised) regression outputs.
-    pub reg: &'b mut [f32],
+    pub reg: Map<'b>,
+}
+
+/// Channels `c0 .. c0 + n` of `m` (`plane` cells each) as a map of their own; the mask is
+/// shared (each group's convs mark it before they use it).
+fn channels<'m>(m: &'m mut Map<'_>, c0: usize, n: usize, plane: usize) -> Option<Map<'m>> {
+    Some(Map {
+        x: m.x.get_mut(c0 * plane..(c0 + n) * plane)?,
+        mask: &mut *m.mask,
+        bg: m.bg.get_mut(c0..).unwrap_or(&mut []),
+    })
 }
 
 /// Runs every head on the FPN output `x` (`[fpn_channels, Hh·Wh]`).
 pub fn heads<T: Elem>(
     cfg: &Config,
-    x: &[f32],
+    x: View<'_>,
     wc: &mut WeightCursor<'_, T>,
     buf: &mut HeadBuffers<'_>,
-    par: Option<&dyn Fork>,
+    ex: Exec<'_>,
 ) -> Result<(), Error> {
     let (hh, hw) = dims(cfg, cfg.head_stride_log2 as usize);
     let plane = hh * hw;
@@ -39,30 +49,30 @@ pub fn heads<T: Elem>(
             let c_in = if t == 0 { f } else { hc };
             let layer = wc.conv(c_in, hc, 3)?;
             if cur == 1 {
-                conv2d_par(ta, shape, &layer, tb, false, true, par);
+                conv(ta.view(), shape, &layer, tb, false, true, ex);
                 cur = 2;
             } else if cur == 2 {
-                conv2d_par(tb, shape, &layer, ta, false, true, par);
+                conv(tb.view(), shape, &layer, ta, false, true, ex);
                 cur = 1;
             } else {
-                conv2d_par(x, shape, &layer, ta, false, true, par);
+                conv(x, shape, &layer, ta, false, true, ex);
                 cur = 1;
             }
         }
-        let (src, c_in): (&[f32], usize) = match cur {
-            1 => (&**ta, hc),
-            2 => (&**tb, hc),
+        let (src, c_in) = match cur {
+            1 => (ta.view(), hc),
+            2 => (tb.view(), hc),
             _ => (x, f),
         };
         let n = grp.num_classes as usize;
         let first = grp.first_class as usize;
         let cls = wc.conv(c_in, n, 3)?;
-        if let Some(dst) = buf.cls.get_mut(first * plane..(first + n) * plane) {
-            conv2d_par(src, shape, &cls, dst, false, false, par);
+        if let Some(mut dst) = channels(&mut buf.cls, first, n, plane) {
+            conv(src, shape, &cls, &mut dst, false, false, ex);
         }
         let reg = wc.conv(c_in, REG_OUTPUTS, 3)?;
-        if let Some(dst) = buf.reg.get_mut(g * REG_OUTPUTS * plane..(g + 1) * REG_OUTPUTS * plane) {
-            conv2d_par(src, shape, &reg, dst, false, false, par);
+        if let Some(mut dst) = channels(&mut buf.reg, g * REG_OUTPUTS, REG_OUTPUTS, plane) {
+            conv(src, shape, &reg, &mut dst, false, false, ex);
         }
     }
     Ok(())

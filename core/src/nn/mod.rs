@@ -7,3 +7,4 @@ pub mod conv_tiled;
 pub mod fpn;
 pub mod head;
 pub mod linear;
+pub mod sparse;

@@ -1,0 +1,333 @@
+//! Exact sparse execution. A radar BEV grid is a few per cent occupied, and every cell of a
+//! conv's output whose window reads only background cells (and no zero padding, unless the
+//! background is zero) holds the same per-channel value, which depends only on the weights.
+//! So every map carries a mask of the cells that may differ from its background vector; a
+//! conv marks its output mask by dilating the input mask over its window, computes the
+//! background once (bias, then input channels and taps, the kernels' own order), and the
+//! kernels compute only the tiles that touch the mask and fill the rest with the background.
+//! Every cell of every map is written either way, so any cell can still be computed densely,
+//! and the result is the dense one (the background is summed in the same order as a cell).
+
+use crate::model::weights::Packed;
+use crate::nn::conv::{conv2d_par, out_size, ConvShape};
+use crate::num::Elem;
+use crate::par::Fork;
+
+/// An activation map `[c, h, w]` with its activity.
+pub struct Map<'b> {
+    pub x: &'b mut [f32],
+    /// One byte per cell of the plane, nonzero where the cell may differ from `bg`.
+    pub mask: &'b mut [u8],
+    /// Per channel, the value of every cell whose mask is 0 (missing entries are 0).
+    pub bg: &'b mut [f32],
+}
+
+/// A read-only map (an input of a conv); `I` is the grids' storage type.
+#[derive(Clone, Copy)]
+pub struct View<'a, I = f32> {
+    pub x: &'a [I],
+    pub mask: &'a [u8],
+    pub bg: &'a [f32],
+}
+
+impl Map<'_> {
+    /// The map as a conv input.
+    pub fn view(&self) -> View<'_> {
+        View { x: self.x, mask: self.mask, bg: self.bg }
+    }
+}
+
+/// How the CNN runs: the host's fork (or none) and whether background tiles are skipped.
+/// Dense runs never read or write the masks.
+#[derive(Clone, Copy)]
+pub struct Exec<'f> {
+    pub fork: Option<&'f dyn Fork>,
+    pub sparse: bool,
+}
+
+impl Exec<'_> {
+    /// One thread, every cell computed.
+    pub const DENSE: Exec<'static> = Exec { fork: None, sparse: false };
+}
+
+/// What a kernel may skip: tiles of output cells that are all inactive get the background.
+#[derive(Clone, Copy)]
+pub struct Skip<'a> {
+    pub mask: &'a [u8],
+    pub bg: &'a [f32],
+}
+
+impl Skip<'_> {
+    /// If output cells `at .. at + n` are all inactive, writes the background of channels
+    /// `co0 .. co0 + nco` there (`plane` cells a channel) and returns true.
+    #[inline]
+    pub fn fill(&self, out: &mut [f32], plane: usize, at: usize, n: usize, co0: usize, nco: usize) -> bool {
+        match self.mask.get(at..at + n) {
+            Some(m) if m.iter().all(|&v| v == 0) => {}
+            _ => return false,
+        }
+        for c in co0..co0 + nco {
+            let b = self.bg.get(c).copied().unwrap_or(0.0);
+            if let Some(o) = out.get_mut(c * plane + at..c * plane + at + n) {
+                o.fill(b);
+            }
+        }
+        true
+    }
+
+    /// The same skip for the output channels from `c` on (a split conv's second half).
+    pub fn from_channel(self, c: usize) -> Self {
+        Skip { mask: self.mask, bg: self.bg.get(c..).unwrap_or(&[]) }
+    }
+}
+
+/// A conv layer on maps: `dst (+)= conv(src)`, optional ReLU, as [`conv2d_par`]. Sparse, it
+/// first marks `dst`'s mask (the old marks kept when accumulating) and background, then
+/// computes only tiles that touch the mask (all of them once most cells are active).
+#[allow(clippy::too_many_arguments)]
+pub fn conv<I: Elem, T: Elem>(
+    src: View<'_, I>,
+    s: ConvShape,
+    layer: &Packed<'_, T>,
+    dst: &mut Map<'_>,
+    accumulate: bool,
+    relu: bool,
+    ex: Exec<'_>,
+) {
+    if !ex.sparse {
+        conv2d_par(src.x, s, layer, dst.x, accumulate, relu, ex.fork, None);
+        return;
+    }
+    let border = (0..layer.c_in).any(|c| src.bg.get(c).is_some_and(|&v| v != 0.0));
+    let active = dilate(src.mask, s, border, dst.mask, accumulate);
+    background(layer, s.k * s.k, src.bg, dst.bg, accumulate, relu);
+    let cells = out_size(s.h, s.k, s.stride) * out_size(s.w, s.k, s.stride);
+    // Mostly active: the mask checks would only cost.
+    let skip = (active * 4 < cells * 3).then_some(Skip { mask: &*dst.mask, bg: &*dst.bg });
+    conv2d_par(src.x, s, layer, dst.x, accumulate, relu, ex.fork, skip);
+}
+
+/// Marks output cell (oy, ox) when a tap of its window reads a marked input cell, or the
+/// zero padding while `border` (the input background is not zero); with `accumulate` the old
+/// marks stay. Returns the number of marked output cells.
+pub fn dilate(src: &[u8], s: ConvShape, border: bool, dst: &mut [u8], accumulate: bool) -> usize {
+    let ConvShape { h, w, k, stride } = s;
+    let p = k / 2;
+    let (oh, ow) = (out_size(h, k, stride), out_size(w, k, stride));
+    let mut n = 0;
+    for oy in 0..oh {
+        let Some(row) = dst.get_mut(oy * ow..oy * ow + ow) else { break };
+        for (ox, d) in row.iter_mut().enumerate() {
+            let hit = (accumulate && *d != 0)
+                || (0..k).any(|ky| {
+                    let iy = (oy * stride + ky).wrapping_sub(p);
+                    (0..k).any(|kx| {
+                        let ix = (ox * stride + kx).wrapping_sub(p);
+                        if iy < h && ix < w {
+                            src.get(iy * w + ix).is_some_and(|&m| m != 0)
+                        } else {
+                            border
+                        }
+                    })
+                });
+            *d = hit as u8;
+            n += hit as usize;
+        }
+    }
+    n
+}
+
+/// `bg_out[co]` = the conv's output over a window of background inputs `bg_in`: bias (plus
+/// the old background when accumulating), then `w · bg_in` over input channels and taps in
+/// the kernels' order, then the optional ReLU.
+pub fn background<T: Elem>(
+    layer: &Packed<'_, T>,
+    taps: usize,
+    bg_in: &[f32],
+    bg_out: &mut [f32],
+    accumulate: bool,
+    relu: bool,
+) {
+    let per_out = layer.c_in * taps;
+    for (co, d) in bg_out.iter_mut().enumerate().take(layer.c_out) {
+        let b = layer.bias.get(co).copied().unwrap_or(0.0);
+        let mut acc = if accumulate { *d + b } else { b };
+        let wrow = layer.w.get(co * per_out..co * per_out + per_out).unwrap_or(&[]);
+        for (ci, wt) in wrow.chunks_exact(taps.max(1)).enumerate() {
+            let v = bg_in.get(ci).copied().unwrap_or(0.0);
+            for wv in wt {
+                acc += wv.to_f32() * v;
+            }
+        }
+        *d = if relu { acc.max(0.0) } else { acc };
+    }
+}
+
+/// `dst[..len]` = `src[..len]` with its mask (`cells`) and the background of `channels`.
+pub fn copy(src: View<'_>, len: usize, cells: usize, channels: usize, dst: &mut Map<'_>, ex: Exec<'_>) {
+    if let (Some(d), Some(v)) = (dst.x.get_mut(..len), src.x.get(..len)) {
+        d.copy_from_slice(v);
+    }
+    if ex.sparse {
+        if let (Some(d), Some(v)) = (dst.mask.get_mut(..cells), src.mask.get(..cells)) {
+            d.copy_from_slice(v);
+        }
+        for (c, d) in dst.bg.iter_mut().enumerate().take(channels) {
+            *d = src.bg.get(c).copied().unwrap_or(0.0);
+        }
+    }
+}
+
+/// Appends `g` (`[c, cells]`, e.g. the next scale's grid) as channels `at ..` of `dst`: its
+/// marks join `dst`'s, its background is appended.
+pub fn concat<I: Elem>(g: View<'_, I>, c: usize, cells: usize, at: usize, dst: &mut Map<'_>, ex: Exec<'_>) {
+    if let Some(tail) = dst.x.get_mut(at * cells..(at + c) * cells) {
+        for (d, v) in tail.iter_mut().zip(g.x.iter()) {
+            *d = v.to_f32();
+        }
+    }
+    if ex.sparse {
+        for (d, &m) in dst.mask.iter_mut().take(cells).zip(g.mask.iter()) {
+            *d |= m;
+        }
+        for (ch, d) in dst.bg.iter_mut().skip(at).take(c).enumerate() {
+            *d = g.bg.get(ch).copied().unwrap_or(0.0);
+        }
+    }
+}
+
+/// Marks every cell where one of the `c` channels of `x` (`[c, cells]`) is not zero: the mask
+/// of a map whose background is zero (a rendered grid).
+pub fn mark_nonzero<I: Elem>(x: &[I], c: usize, cells: usize, mask: &mut [u8]) {
+    let Some(mask) = mask.get_mut(..cells) else { return };
+    mask.fill(0);
+    for ch in 0..c {
+        let Some(plane) = x.get(ch * cells..ch * cells + cells) else { break };
+        for (m, v) in mask.iter_mut().zip(plane.iter()) {
+            *m |= (v.to_f32() != 0.0) as u8;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use super::*;
+    use std::vec;
+    use std::vec::Vec;
+
+    #[test]
+    fn dilation_follows_the_window_and_the_border() {
+        // One marked cell in the middle of a 7×7 map.
+        let mut src = vec![0u8; 49];
+        src[3 * 7 + 3] = 1;
+        let mut dst = vec![0u8; 49];
+        let s = ConvShape { h: 7, w: 7, k: 3, stride: 1 };
+        assert_eq!(dilate(&src, s, false, &mut dst, false), 9);
+        for y in 0..7 {
+            for x in 0..7 {
+                assert_eq!(dst[y * 7 + x] != 0, (2..=4).contains(&y) && (2..=4).contains(&x));
+            }
+        }
+        // With a nonzero background the padding counts: the whole border ring joins.
+        assert_eq!(dilate(&src, s, true, &mut dst, false), 9 + 24);
+        // Stride 2 over 7 → 4: windows rows/cols 2oy−1 ..= 2oy+1; cell 3 is in windows 1 and 2.
+        let mut d2 = vec![0u8; 16];
+        assert_eq!(dilate(&src, ConvShape { h: 7, w: 7, k: 3, stride: 2 }, false, &mut d2, false), 4);
+        assert_eq!(d2[4 + 1] + d2[4 + 2] + d2[8 + 1] + d2[8 + 2], 4);
+        // 1×1 keeps the marks; accumulating keeps the old ones.
+        let mut d1 = vec![0u8; 49];
+        d1[0] = 1;
+        assert_eq!(dilate(&src, ConvShape { h: 7, w: 7, k: 1, stride: 1 }, true, &mut d1, true), 2);
+        assert_eq!(dilate(&src, ConvShape { h: 7, w: 7, k: 1, stride: 1 }, true, &mut d1, false), 1);
+    }
+
+    #[test]
+    fn background_is_a_cell_of_background_inputs() {
+        // A map that is its background everywhere: the dense conv's interior equals `background`.
+        let (c_in, c_out, h, w) = (3, 5, 6, 6);
+        let bg_in = [0.5f32, -1.25, 2.0];
+        let x: Vec<f32> = (0..c_in * h * w).map(|i| bg_in[i / (h * w)]).collect();
+        let wt: Vec<f32> = (0..c_out * c_in * 9).map(|i| ((i * 7) % 11) as f32 * 0.1 - 0.5).collect();
+        let b: Vec<f32> = (0..c_out).map(|i| i as f32 * 0.3 - 0.6).collect();
+        let layer = Packed { w: &wt, bias: &b, kernel_points: &[], c_in, c_out };
+        let s = ConvShape { h, w, k: 3, stride: 1 };
+        for (accumulate, relu) in [(false, false), (true, true)] {
+            let old = 0.75f32;
+            let mut out = vec![old; c_out * h * w];
+            crate::nn::conv::conv2d_reference(&x, s, &layer, &mut out, accumulate, relu);
+            let mut bg = vec![old; c_out];
+            background(&layer, 9, &bg_in, &mut bg, accumulate, relu);
+            for co in 0..c_out {
+                assert_eq!(out[co * h * w + 2 * w + 2], bg[co], "channel {co}");
+            }
+        }
+    }
+
+    #[test]
+    fn skipped_tiles_get_the_background_and_the_rest_is_dense() {
+        let (c_in, c_out, h, w) = (4, 19, 9, 21);
+        let mut seed = 3u32;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(1664525).wrapping_add(1013904223);
+            (seed >> 8) as f32 / (1u32 << 24) as f32 - 0.5
+        };
+        let bg_in: Vec<f32> = (0..c_in).map(|_| rnd()).collect();
+        let mut x: Vec<f32> = (0..c_in * h * w).map(|i| bg_in[i / (h * w)]).collect();
+        let mut mask = vec![0u8; h * w];
+        for &cell in &[4 * w + 10, 7 * w + 1] {
+            mask[cell] = 1;
+            for ch in 0..c_in {
+                x[ch * h * w + cell] = rnd();
+            }
+        }
+        let wt: Vec<f32> = (0..c_out * c_in * 9).map(|_| rnd()).collect();
+        let b: Vec<f32> = (0..c_out).map(|_| rnd()).collect();
+        let layer = Packed { w: &wt, bias: &b, kernel_points: &[], c_in, c_out };
+        for stride in [1, 2] {
+            let s = ConvShape { h, w, k: 3, stride };
+            let n = c_out * out_size(h, 3, stride) * out_size(w, 3, stride);
+            let mut dense = vec![0f32; n];
+            crate::nn::conv::conv2d(&x, s, &layer, &mut dense, false, true);
+            let (mut out, mut m, mut bg) = (vec![f32::NAN; n], vec![0u8; h * w], vec![0f32; c_out]);
+            let mut dst = Map { x: &mut out, mask: &mut m, bg: &mut bg };
+            let src = View { x: &x, mask: &mask, bg: &bg_in };
+            conv(src, s, &layer, &mut dst, false, true, Exec { fork: None, sparse: true });
+            for (i, (a, d)) in out.iter().zip(dense.iter()).enumerate() {
+                assert!((a - d).abs() <= 1e-6 * d.abs().max(1.0), "stride {stride} at {i}: {a} vs {d}");
+            }
+        }
+    }
+
+    #[test]
+    fn unmarked_cells_are_not_read() {
+        // A NaN the mask does not mark: dense spreads it, sparse never reads it (zero
+        // background, so no padding band either), and every output cell is the background.
+        let (c_in, c_out, h, w) = (2, 8, 16, 24);
+        let mut x = vec![0f32; c_in * h * w];
+        x[8 * w + 12] = f32::NAN;
+        let mask = vec![0u8; h * w];
+        let wt = vec![0.25f32; c_out * c_in * 9];
+        let b: Vec<f32> = (0..c_out).map(|i| i as f32 - 3.0).collect();
+        let layer = Packed { w: &wt, bias: &b, kernel_points: &[], c_in, c_out };
+        let s = ConvShape { h, w, k: 3, stride: 1 };
+        let mut dense = vec![0f32; c_out * h * w];
+        crate::nn::conv::conv2d(&x, s, &layer, &mut dense, false, false);
+        assert!(dense.iter().any(|v| v.is_nan()));
+        let (mut out, mut m, mut bg) = (vec![f32::NAN; c_out * h * w], vec![1u8; h * w], vec![0f32; c_out]);
+        let mut dst = Map { x: &mut out, mask: &mut m, bg: &mut bg };
+        conv(
+            View { x: &x, mask: &mask, bg: &[] },
+            s,
+            &layer,
+            &mut dst,
+            false,
+            false,
+            Exec { fork: None, sparse: true },
+        );
+        assert!(m.iter().all(|&v| v == 0));
+        for (i, v) in out.iter().enumerate() {
+            assert_eq!(*v, b[i / (h * w)], "cell {i}");
+        }
+    }
+}
