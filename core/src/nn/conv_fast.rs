@@ -1,20 +1,28 @@
-//! The fast convolution (`k` = 1 or 3, stride 1 or 2) over f32 maps: each tile of `CO` output
-//! channels × `XW` output columns of one row lives in `CO · XW / 8` SIMD registers for the whole
-//! sum over input channels and taps, so the inner step is `CO` broadcast weights times `XW`
-//! inputs (contiguous at stride 1, every other one at stride 2), fixed-size arrays the compiler turns into 8-wide multiply-adds (AVX2 under
-//! `-C target-cpu=native` / `x86-64-v3`). Interior tiles read the input rows in place; only edge
-//! tiles copy a zero-padded window. Per output element the sum runs bias, then input channels,
-//! rows, columns, as `conv2d_reference`, so the two agree to rounding (tested).
+//! The fast convolution (`k` = 1 or 3, stride 1 or 2) over f32 maps. A tile is `CO` = 16 output
+//! channels × `XC` = 4 output columns of one row: eight accumulators of 8 channels, held in
+//! SIMD registers for the whole sum over input channels and taps. One step is one tap of one
+//! input channel: the tile's 16 weights (two vector loads from the staged weights), each of the
+//! 4 inputs broadcast once (and shared by the taps of a row), 8 multiply-adds of 8 lanes (AVX2
+//! under `-C target-cpu=native` / `x86-64-v3`: fixed-size arrays the compiler vectorises). Six
+//! columns (twelve accumulators) spilled to the stack and ran slower (measured). Stride 2 costs what stride 1 does:
+//! inputs are broadcast, never shuffled. Interior tiles read the input rows in place; edge tiles
+//! copy a zero-padded window. Per output element the sum runs bias, then input channels, rows,
+//! columns, as `conv2d_reference`, so the two agree to rounding (tested).
 
 use crate::model::weights::Packed;
 use crate::nn::conv::{out_size, ConvShape};
 use crate::nn::sparse::Skip;
 use crate::num::Elem;
 
-/// Output channels per tile.
-pub const CO: usize = 8;
-/// Output columns per tile (one 8-wide vector).
-pub const XW: usize = 8;
+/// Output channels per tile (two 8-wide vectors).
+pub const CO: usize = 16;
+/// Output columns per tile.
+pub const XC: usize = 4;
+/// Input channels whose weights are staged at a time (on the stack: `CH · 9 · CO · 4` = 18 KiB).
+pub const CH: usize = 32;
+
+/// Eight lanes: one SIMD register.
+type V = [f32; 8];
 
 /// Conv for `k` = 1 or 3 at stride 1 or 2 (others: `false`, nothing written); see `conv2d`.
 pub fn conv2d_fast<T: Elem>(
@@ -27,34 +35,27 @@ pub fn conv2d_fast<T: Elem>(
     skip: Option<Skip<'_>>,
 ) -> bool {
     match (s.k, s.stride) {
-        (3, 1) => run::<T, 3, 9, 1, { XW + 2 }>(x, s, layer, out, accumulate, relu, skip),
-        (1, 1) => run::<T, 1, 1, 1, XW>(x, s, layer, out, accumulate, relu, skip),
-        (3, 2) => run::<T, 3, 9, 2, { 2 * XW + 1 }>(x, s, layer, out, accumulate, relu, skip),
-        (1, 2) => run::<T, 1, 1, 2, { 2 * XW - 1 }>(x, s, layer, out, accumulate, relu, skip),
+        (3, 1) => run::<T, 3, 9, 1, { XC + 2 }>(x, s, layer, out, accumulate, relu, skip),
+        (1, 1) => run::<T, 1, 1, 1, XC>(x, s, layer, out, accumulate, relu, skip),
+        (3, 2) => run::<T, 3, 9, 2, { 2 * XC + 1 }>(x, s, layer, out, accumulate, relu, skip),
+        (1, 2) => run::<T, 1, 1, 2, { 2 * XC - 1 }>(x, s, layer, out, accumulate, relu, skip),
         _ => return false,
     }
     true
 }
 
-/// The `KK` taps of input channel `ci` in each of the block's `CO` weight rows.
-#[inline(always)]
-fn taps<'w, T, const KK: usize>(rows: &[&'w [T]; CO], ci: usize) -> Option<[&'w [T; KK]; CO]> {
-    let at = |r: &'w [T]| -> Option<&'w [T; KK]> { r.get(ci * KK..ci * KK + KK)?.try_into().ok() };
-    let first = at(rows.first()?)?;
-    let mut out = [first; CO];
-    for (d, r) in out.iter_mut().zip(rows.iter()) {
-        *d = at(r)?;
-    }
-    Some(out)
-}
-
 /// Zeros for rows and columns outside the map.
-static ZERO: [f32; 2 * XW + 1] = [0.0; 2 * XW + 1];
+static ZERO: [f32; 2 * XC + 1] = [0.0; 2 * XC + 1];
 
-/// `K`×`K` taps (`KK` = K²) at stride `S`; `WIN` = (XW − 1)·S + K input columns per tile row.
+/// `K`×`K` taps (`KK` = K²) at stride `S`; `WIN` = (XC − 1)·S + K input columns per tile row.
 /// Full blocks of `CO` output channels here; the last `c_out mod CO` channels go to the
-/// reference kernel (stride 2) or the tiled one (stride 1). Tiles `skip` leaves out get its
+/// tiled kernel (stride 1) or the reference (stride 2). Tiles `skip` leaves out get its
 /// background.
+///
+/// Per block, the input channels go in chunks of [`CH`]: their weights are first staged as
+/// f32 `[ci][tap][co]` (the block's 16 weights of one tap side by side), then every tile sums
+/// over the chunk. Between chunks a tile's partial sums wait in `out` (exact f32 values), so
+/// each element still sums bias, then input channels, rows, columns in order.
 fn run<T: Elem, const K: usize, const KK: usize, const S: usize, const WIN: usize>(
     x: &[f32],
     s: ConvShape,
@@ -72,78 +73,105 @@ fn run<T: Elem, const K: usize, const KK: usize, const S: usize, const WIN: usiz
     let per_out = c_in * KK;
     let full = c_out / CO * CO;
     let Some(zero) = ZERO.get(..WIN).and_then(|z| <&[f32; WIN]>::try_from(z).ok()) else { return };
+    let mut staged = [[[[0.0f32; 8]; 2]; KK]; CH];
     for co0 in (0..full).step_by(CO) {
-        let row = |c: usize| layer.w.get((co0 + c) * per_out..(co0 + c + 1) * per_out).unwrap_or(&[]);
-        let rows: [&[T]; CO] = core::array::from_fn(row);
-        for oy in 0..oh {
-            for ox0 in (0..ow).step_by(XW) {
-                let nx = XW.min(ow - ox0);
-                if skip.is_some_and(|k| k.fill(out, plane, oy * ow + ox0, nx, co0, CO)) {
-                    continue;
-                }
-                let mut acc = [[0.0f32; XW]; CO];
-                for (c, a) in acc.iter_mut().enumerate() {
-                    let b = layer.bias.get(co0 + c).copied().unwrap_or(0.0);
-                    let base = (co0 + c) * plane + oy * ow + ox0;
-                    match out.get(base..base + nx) {
-                        Some(o) if accumulate => a.iter_mut().zip(o).for_each(|(d, v)| *d = *v + b),
-                        _ => a.iter_mut().for_each(|d| *d = b),
+        for ci0 in (0..c_in).step_by(CH) {
+            let nci = CH.min(c_in - ci0);
+            for (ci, taps) in staged.iter_mut().enumerate().take(nci) {
+                for (c, (half, lane)) in (0..CO).map(|c| (c / 8, c % 8)).enumerate() {
+                    let at = (co0 + c) * per_out + (ci0 + ci) * KK;
+                    let row = layer.w.get(at..at + KK).unwrap_or(&[]);
+                    for (t, d) in taps.iter_mut().enumerate() {
+                        if let Some(v) = d.get_mut(half).and_then(|v| v.get_mut(lane)) {
+                            *v = row.get(t).map_or(0.0, |v| v.to_f32());
+                        }
                     }
                 }
-                // Interior tile: every input column ox0·S − p .. ox0·S − p + WIN is in the row.
-                let x0 = ox0 * S;
-                let interior = x0 >= p && x0 - p + WIN <= w;
-                // Eight named accumulators (one register each), so nothing is kept in memory.
-                let [mut a0, mut a1, mut a2, mut a3, mut a4, mut a5, mut a6, mut a7] = acc;
-                let mut pad = [[0.0f32; WIN]; K];
-                for ci in 0..c_in {
-                    let (Some(xin), Some(tw)) = (x.get(ci * h * w..(ci + 1) * h * w), taps::<T, KK>(&rows, ci)) else {
-                        break;
-                    };
-                    // The K input rows of this output row (zeros outside the map).
-                    let line = |ky: usize| -> Option<&[f32]> {
-                        let iy = (oy * S + ky).checked_sub(p).filter(|&iy| iy < h)?;
-                        xin.get(iy * w..(iy + 1) * w)
-                    };
-                    if !interior {
-                        for (ky, d) in pad.iter_mut().enumerate() {
-                            let l = line(ky).unwrap_or(&[]);
-                            for (t, v) in d.iter_mut().enumerate() {
-                                *v = l.get((x0 + t).wrapping_sub(p)).copied().unwrap_or(0.0);
+            }
+            let (first, last) = (ci0 == 0, ci0 + nci >= c_in);
+            for oy in 0..oh {
+                for ox0 in (0..ow).step_by(XC) {
+                    let nx = XC.min(ow - ox0);
+                    let at = oy * ow + ox0;
+                    if let Some(k) = skip {
+                        if k.inactive(at, nx) {
+                            if first {
+                                k.fill(out, plane, at, nx, co0, CO);
+                            }
+                            continue;
+                        }
+                    }
+                    // acc[j][v][l]: column j, channel co0 + 8v + l.
+                    let mut acc = [[[0.0f32; 8]; 2]; XC];
+                    for (c, (half, lane)) in (0..CO).map(|c| (c / 8, c % 8)).enumerate() {
+                        let b = layer.bias.get(co0 + c).copied().unwrap_or(0.0);
+                        let base = (co0 + c) * plane + at;
+                        let old = out.get(base..base + nx).unwrap_or(&[]);
+                        for (j, col) in acc.iter_mut().enumerate() {
+                            let o = old.get(j).copied().unwrap_or(0.0);
+                            let v = if !first {
+                                o
+                            } else if accumulate {
+                                o + b
+                            } else {
+                                b
+                            };
+                            if let Some(d) = col.get_mut(half).and_then(|v| v.get_mut(lane)) {
+                                *d = v;
                             }
                         }
                     }
-                    for ky in 0..K {
-                        let win: &[f32; WIN] = if interior {
-                            line(ky)
-                                .and_then(|l| l.get(x0 - p..x0 - p + WIN))
-                                .and_then(|v| v.try_into().ok())
-                                .unwrap_or(zero)
-                        } else {
-                            pad.get(ky).unwrap_or(zero)
-                        };
-                        for kx in 0..K {
-                            // Output column j reads window column j·S + kx.
-                            let xs: [f32; XW] = core::array::from_fn(|j| win.get(j * S + kx).copied().unwrap_or(0.0));
-                            let xs = &xs;
-                            let t = ky * K + kx;
-                            let [w0, w1, w2, w3, w4, w5, w6, w7] = tw;
-                            fma(&mut a0, w0[t].to_f32(), xs);
-                            fma(&mut a1, w1[t].to_f32(), xs);
-                            fma(&mut a2, w2[t].to_f32(), xs);
-                            fma(&mut a3, w3[t].to_f32(), xs);
-                            fma(&mut a4, w4[t].to_f32(), xs);
-                            fma(&mut a5, w5[t].to_f32(), xs);
-                            fma(&mut a6, w6[t].to_f32(), xs);
-                            fma(&mut a7, w7[t].to_f32(), xs);
+                    // Interior tile: its K input rows and the columns ox0·S − p .. + WIN are all in
+                    // the map, so each window is read in place at `base + ci·h·w + ky·w`.
+                    let (x0, y0) = (ox0 * S, oy * S);
+                    let interior = x0 >= p && x0 - p + WIN <= w && y0 >= p && y0 - p + K <= h;
+                    let base = if interior { (y0 - p) * w + x0 - p } else { 0 };
+                    // Eight named accumulators (one register each), so nothing is kept in memory.
+                    let [[mut a0, mut b0], [mut a1, mut b1], [mut a2, mut b2], [mut a3, mut b3]] = acc;
+                    let mut pad = [[0.0f32; WIN]; K];
+                    for (ci, taps) in staged.iter().enumerate().take(nci) {
+                        let cb = (ci0 + ci) * h * w;
+                        if !interior {
+                            // The K input rows of this output row, zeros outside the map.
+                            for (ky, d) in pad.iter_mut().enumerate() {
+                                let iy = (y0 + ky).wrapping_sub(p);
+                                let l = if iy < h { x.get(cb + iy * w..cb + iy * w + w).unwrap_or(&[]) } else { &[] };
+                                for (t, v) in d.iter_mut().enumerate() {
+                                    *v = l.get((x0 + t).wrapping_sub(p)).copied().unwrap_or(0.0);
+                                }
+                            }
+                        }
+                        for ky in 0..K {
+                            let win: &[f32; WIN] = if interior {
+                                let o = cb + base + ky * w;
+                                x.get(o..o + WIN).and_then(|v| v.try_into().ok()).unwrap_or(zero)
+                            } else {
+                                pad.get(ky).unwrap_or(zero)
+                            };
+                            for kx in 0..K {
+                                let Some([wa, wb]) = taps.get(ky * K + kx) else { continue };
+                                // Output column j reads window column j·S + kx.
+                                let xv = |j: usize| win.get(j * S + kx).copied().unwrap_or(0.0);
+                                let (x0v, x1v, x2v, x3v) = (xv(0), xv(1), xv(2), xv(3));
+                                fma(&mut a0, wa, x0v);
+                                fma(&mut b0, wb, x0v);
+                                fma(&mut a1, wa, x1v);
+                                fma(&mut b1, wb, x1v);
+                                fma(&mut a2, wa, x2v);
+                                fma(&mut b2, wb, x2v);
+                                fma(&mut a3, wa, x3v);
+                                fma(&mut b3, wb, x3v);
+                            }
                         }
                     }
-                }
-                for (c, a) in [a0, a1, a2, a3, a4, a5, a6, a7].iter().enumerate() {
-                    let base = (co0 + c) * plane + oy * ow + ox0;
-                    if let Some(o) = out.get_mut(base..base + nx) {
-                        for (d, v) in o.iter_mut().zip(a.iter()) {
-                            *d = if relu { v.max(0.0) } else { *v };
+                    let acc = [[a0, b0], [a1, b1], [a2, b2], [a3, b3]];
+                    for (c, (half, lane)) in (0..CO).map(|c| (c / 8, c % 8)).enumerate() {
+                        let base = (co0 + c) * plane + at;
+                        if let Some(o) = out.get_mut(base..base + nx) {
+                            for (d, col) in o.iter_mut().zip(acc.iter()) {
+                                let v = col.get(half).and_then(|v| v.get(lane)).copied().unwrap_or(0.0);
+                                *d = if relu && last { v.max(0.0) } else { v };
+                            }
                         }
                     }
                 }
@@ -169,11 +197,11 @@ fn run<T: Elem, const K: usize, const KK: usize, const S: usize, const WIN: usiz
     }
 }
 
-/// `a[j] += wv · xs[j]` over one tile row: `XW` lanes, one 8-wide vector.
+/// `a[l] += w[l] · x` over one register: 8 channels of one output column.
 #[inline(always)]
-fn fma(a: &mut [f32; XW], wv: f32, xs: &[f32; XW]) {
-    for (d, &xv) in a.iter_mut().zip(xs.iter()) {
-        *d += wv * xv;
+fn fma(a: &mut V, w: &V, x: f32) {
+    for (d, &wv) in a.iter_mut().zip(w.iter()) {
+        *d += wv * x;
     }
 }
 
@@ -207,6 +235,12 @@ mod tests {
             (4, 8, 10, 34, 1, 2),
             (2, 9, 7, 17, 1, 2),
             (1, 8, 1, 1, 3, 2),
+            // More input channels than one staged chunk (CH), and not a multiple of it.
+            (37, 48, 9, 20, 3, 1),
+            (40, 32, 10, 18, 3, 2),
+            (33, 25, 6, 10, 1, 1),
+            (CH, 16, 5, 9, 1, 2),
+            (2 * CH + 3, 16, 4, 13, 3, 1),
         ] {
             let x: Vec<f32> = (0..c_in * h * w).map(|_| rnd()).collect();
             let wt: Vec<f32> = (0..c_out * c_in * k * k).map(|_| rnd()).collect();

@@ -39,7 +39,8 @@ pub fn conv2d_tiled<I: Elem, T: Elem>(
             let mut ox0 = 0;
             while ox0 < ow {
                 let nx = XW.min(ow - ox0);
-                if skip.is_some_and(|k| k.fill(out, plane, oy * ow + ox0, nx, co0, nco)) {
+                if let Some(k) = skip.filter(|k| k.inactive(oy * ow + ox0, nx)) {
+                    k.fill(out, plane, oy * ow + ox0, nx, co0, nco);
                     ox0 += XW;
                     continue;
                 }

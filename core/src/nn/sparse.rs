@@ -58,21 +58,22 @@ pub struct Skip<'a> {
 }
 
 impl Skip<'_> {
-    /// If output cells `at .. at + n` are all inactive, writes the background of channels
-    /// `co0 .. co0 + nco` there (`plane` cells a channel) and returns true.
+    /// Whether output cells `at .. at + n` are all inactive.
     #[inline]
-    pub fn fill(&self, out: &mut [f32], plane: usize, at: usize, n: usize, co0: usize, nco: usize) -> bool {
-        match self.mask.get(at..at + n) {
-            Some(m) if m.iter().all(|&v| v == 0) => {}
-            _ => return false,
-        }
+    pub fn inactive(&self, at: usize, n: usize) -> bool {
+        self.mask.get(at..at + n).is_some_and(|m| m.iter().all(|&v| v == 0))
+    }
+
+    /// Writes the background of channels `co0 .. co0 + nco` into output cells `at .. at + n`
+    /// (`plane` cells a channel).
+    #[inline]
+    pub fn fill(&self, out: &mut [f32], plane: usize, at: usize, n: usize, co0: usize, nco: usize) {
         for c in co0..co0 + nco {
             let b = self.bg.get(c).copied().unwrap_or(0.0);
             if let Some(o) = out.get_mut(c * plane + at..c * plane + at + n) {
                 o.fill(b);
             }
         }
-        true
     }
 
     /// The same skip for the output channels from `c` on (a split conv's second half).
