@@ -2,9 +2,11 @@
 real frames, the same number of threads (issue 7 item 1). Run it through `benches/compare.sh`, which
 builds `kpbev` for this CPU and creates `.venv-bench`.
 
-Per stage and end to end, medians over the frames (each repeated `--repeat` times), with
-`--threads` 1 or 2 for all three:
-- core: `kpbev bench` (its own per-stage clock);
+Frames: Astyx (one radar, one sweep), or with `--nuscenes-files DIR` real nuScenes radar files as
+5 radars x 5 sweeps (`kpbev bench --nuscenes-files`, which also writes the sweeps it ran as JSON;
+the reference aggregates those same sweeps). Per stage and end to end, medians over the frames
+(each repeated `--repeat` times), with `--threads` 1 or 2 for all three:
+- core: `kpbev bench` (its own per-stage clock), sparse (the default) and `--dense`;
 - PyTorch: the reference `KpbevNet` in eval mode under `torch.inference_mode()`, stage by stage
   as its `forward` runs them, with `torch.set_num_threads(T)`;
 - ONNX Runtime: backbone + FPN + heads exported from the reference (opset 17), one session
@@ -33,7 +35,7 @@ sys.path.insert(0, str(REPO / "train"))
 from kpbev_train import export  # noqa: E402
 from kpbev_train.data import astyx  # noqa: E402
 from kpbev_train.decode import decode  # noqa: E402
-from kpbev_train.frame import single_sweep  # noqa: E402
+from kpbev_train.frame import Sweep, aggregate, single_sweep  # noqa: E402
 from kpbev_train.render import batch_anchors, scatter  # noqa: E402
 
 
@@ -90,9 +92,16 @@ def med(v) -> float:
     return float(np.median(np.asarray(v))) * 1e3
 
 
-def core_bench(kpbev: Path, model: Path, frames: str, repeat: int, threads: int) -> dict:
-    out = subprocess.run([str(kpbev), "bench", "--model", str(model), "--frames", frames, "--repeat", str(repeat),
-                          "--peak", "--threads", str(threads)], check=True, capture_output=True, text=True).stdout
+def core_bench(kpbev: Path, model: Path, a, dense: bool, sweeps_json: Path | None = None) -> dict:
+    cmd = [str(kpbev), "bench", "--model", str(model), "--frames", a.frames, "--repeat", str(a.repeat),
+           "--peak", "--threads", str(a.threads)]
+    if a.nuscenes_files:
+        cmd += ["--nuscenes-files", str(a.nuscenes_files)]
+    if sweeps_json:
+        cmd += ["--sweeps-json", str(sweeps_json)]
+    if dense:
+        cmd.append("--dense")
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
     rows = {}
     for line in out.splitlines():
         m = re.match(r"^([a-z+ 0-9]+?)\s+([0-9.]+)\s+([0-9.]+)\s+([0-9.]+)$", line)
@@ -102,6 +111,29 @@ def core_bench(kpbev: Path, model: Path, frames: str, repeat: int, threads: int)
     return {"rows": rows, "peak": float(peak.group(1)) if peak else float("nan"), "text": out}
 
 
+def stages(r: dict) -> dict:
+    """The core's per-stage medians grouped as the reference's stages."""
+    return {"aggregation": r.get("aggregation", 0),
+            "render": r.get("preprocessing", 0) + sum(r.get(f"render scale {i}", 0) for i in range(4)),
+            "cnn": r.get("backbone+fpn", 0) + r.get("heads", 0),
+            "decode": r.get("decode+nms", 0), "total": r.get("total", 0)}
+
+
+def rig_frames(cfg, path: Path) -> list:
+    """The sweeps `kpbev bench --sweeps-json` ran, as reference frames to aggregate."""
+    import json
+
+    frames = []
+    for f in json.loads(path.read_text())["frames"]:
+        sensors = [[] for _ in range(5)]
+        for s in f["sweeps"]:
+            pts = np.asarray(s["points"], dtype=np.float32).reshape(-1, 4)
+            pose = (tuple(s["translation"]), tuple(s["rotation"]))
+            sensors[s["sensor"]].append(Sweep(pts, s["timestamp_us"], pose))
+        frames.append((sensors, f["timestamp_us"]))
+    return frames
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", type=Path, default=REPO / "models" / "astyx-kpbev-ms.safetensors")
@@ -109,22 +141,37 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--kpbev", type=Path, default=REPO / "target" / "native" / "release" / "kpbev")
+    ap.add_argument("--nuscenes-files", type=Path, default=None,
+                    help="nuScenes radar .pcd files as 5 radars x 5 sweeps instead of Astyx")
     a = ap.parse_args()
     if a.threads not in (1, 2):
-        raise SystemExit("--threads 1 or 2 (the core's convs split over at most two threads)")
+        raise SystemExit("--threads 1 or 2 (the core splits its loops over at most two threads)")
     torch.set_num_threads(a.threads)
-    root = astyx.default_root()
-    if root is None:
-        raise SystemExit("the Astyx dataset is absent (../shared/datasets)")
-    lo, hi = (int(v) for v in a.frames.split(".."))
     net = export.load(a.model).eval()
     cfg = net.cfg
-    pts = [astyx.read_points(root, i) for i in range(lo, hi)]
+    # The core first: it also writes the nuScenes sweeps it ran, which the reference then runs.
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        sj = Path(tmp) / "sweeps.json" if a.nuscenes_files else None
+        core = core_bench(a.kpbev, a.model, a, dense=False, sweeps_json=sj)
+        dense = core_bench(a.kpbev, a.model, a, dense=True)
+        if a.nuscenes_files:
+            frames = rig_frames(cfg, sj)
+            make = lambda f: aggregate(cfg, f[0], f[1])  # noqa: E731
+        else:
+            root = astyx.default_root()
+            if root is None:
+                raise SystemExit("the Astyx dataset is absent (../shared/datasets)")
+            lo, hi = (int(v) for v in a.frames.split(".."))
+            frames = [astyx.read_points(root, i) for i in range(lo, hi)]
+            make = lambda p: single_sweep(cfg, p)  # noqa: E731
 
     import onnxruntime as ort
 
     with torch.inference_mode():
-        grids0 = render(net, single_sweep(cfg, pts[0]))
+        fr0 = make(frames[0])
+        grids0 = render(net, fr0)
         flops = cnn_flops(net, grids0)
     buf = io.BytesIO()
     with torch.no_grad():
@@ -139,14 +186,14 @@ def main() -> None:
     t = {k: [] for k in ("aggregation", "render", "cnn", "decode", "total", "ort cnn", "ort total")}
     with torch.inference_mode():
         cnn = Cnn(net)
-        for p in pts[:2]:  # warm-up
-            g = render(net, single_sweep(cfg, p))
+        for p in frames[:2]:  # warm-up
+            g = render(net, make(p))
             cnn(*g)
             sess.run(None, {n: x.numpy() for n, x in zip(names, g)})
         for _ in range(a.repeat):
-            for p in pts:
+            for p in frames:
                 t0 = time.perf_counter()
-                fr = single_sweep(cfg, p)
+                fr = make(p)
                 t1 = time.perf_counter()
                 g = render(net, fr)
                 t2 = time.perf_counter()
@@ -163,27 +210,28 @@ def main() -> None:
                              ("ort total", (t1 - t0) + (t2 - t1) + (t6 - t5) + (t4 - t3))):
                     t[k].append(v)
 
-    core = core_bench(a.kpbev, a.model, a.frames, a.repeat, a.threads)
-    r = core["rows"]
-    c_render = r.get("preprocessing", 0) + sum(r.get(f"render scale {i}", 0) for i in range(4))
-    c_cnn = r.get("backbone+fpn", 0) + r.get("heads", 0)
-    c = {"aggregation": r.get("aggregation", 0), "render": c_render, "cnn": c_cnn,
-         "decode": r.get("decode+nms", 0), "total": r.get("total", 0)}
+    c, cd = stages(core["rows"]), stages(dense["rows"])
     pt = {k: med(v) for k, v in t.items()}
+    src = f"nuScenes files {a.nuscenes_files.name} as 5 radars x 5 sweeps" if a.nuscenes_files else "Astyx"
     print(f"model {a.model.name}: {cfg.renderer}, {cfg.scales} scale(s), grid "
           f"{cfg.grid['x_min']}..{cfg.grid['x_max']} x {cfg.grid['y_min']}..{cfg.grid['y_max']} m; "
-          f"frames {a.frames} x {a.repeat}; {a.threads} thread(s)")
-    print(f"torch {torch.__version__}, onnxruntime {ort.__version__}; CNN {flops / 1e9:.3f} GFLOP per frame; "
+          f"{src} frames {a.frames} x {a.repeat} ({fr0.pos.shape[0]} points in the first); {a.threads} thread(s)")
+    print(f"torch {torch.__version__}, onnxruntime {ort.__version__}; CNN {flops / 1e9:.3f} GFLOP per frame (dense); "
           f"measured FMA peak {core['peak']:.1f} GFLOP/s ({a.threads} thread(s), the core's build)")
-    print(f"{'stage (median ms)':<18} {'core':>10} {'pytorch':>10} {'ratio':>7} {'onnxrt':>10} {'ratio':>7}")
+    print(f"{'stage (median ms)':<18} {'core':>10} {'dense':>10} {'pytorch':>10} {'ratio':>7} {'onnxrt':>10} {'ratio':>7}")
     for k in ("aggregation", "render", "cnn", "decode", "total"):
         o = pt["ort cnn"] if k == "cnn" else pt["ort total"] if k == "total" else None
         ratio = pt[k] / c[k] if c[k] > 0 else float("nan")
         ocol = f"{o:>10.3f} {o / c[k]:>7.2f}" if o is not None and c[k] > 0 else f"{'':>10} {'':>7}"
-        print(f"{k:<18} {c[k]:>10.3f} {pt[k]:>10.3f} {ratio:>7.2f} {ocol}")
-    for who, ms in (("core", c_cnn), ("pytorch", pt["cnn"]), ("onnxruntime", pt["ort cnn"])):
+        print(f"{k:<18} {c[k]:>10.3f} {cd[k]:>10.3f} {pt[k]:>10.3f} {ratio:>7.2f} {ocol}")
+    print("(core: sparse, the default; dense: `--dense`, every cell computed, the same results; ratios are "
+          "theirs / the core's)")
+    for who, ms in (("core dense", cd["cnn"]), ("pytorch", pt["cnn"]), ("onnxruntime", pt["ort cnn"])):
         gf = flops / (ms * 1e-3) / 1e9 if ms > 0 else float("nan")
         print(f"CNN {who}: {gf:.1f} GFLOP/s = {100 * gf / core['peak']:.0f} % of the measured peak")
+    if c["cnn"] > 0:
+        print(f"CNN core sparse: {c['cnn']:.3f} ms, {cd['cnn'] / c['cnn']:.2f}x faster than dense "
+              f"(dense-equivalent {flops / (c['cnn'] * 1e-3) / 1e9:.1f} GFLOP/s)")
     print(f"speedup vs pytorch: {pt['total'] / c['total']:.2f}, vs onnxruntime: {pt['ort total'] / c['total']:.2f}")
 
 

@@ -1,10 +1,10 @@
-//! `kpbev bench`: a model over real Astyx frames, one detector call a frame (reset between
-//! frames): p50 / p99 / max per stage and of the total, and the arena bytes. With
+//! `kpbev bench`: a model over real frames (Astyx, or nuScenes radar files as 5 radars × 5
+//! sweeps, `nuscenes::rig`), one detector call a frame (reset between frames): p50 / p99 / max
+//! per stage and of the total, and the arena bytes. With
 //! `--backend wgpu` the CNN runs on the GPU backend, and the report adds the adapter, the
 //! grid upload, GPU execution and readback times, and per-dispatch GPU times (timestamp
 //! queries, where the adapter has them) with each conv's achieved GFLOP/s.
 
-use std::path::Path;
 use std::time::Instant;
 
 use kpbev_core::{arena_bytes, Capacities, Detection, Detector, Pose, StageTimes};
@@ -15,6 +15,7 @@ use kpbev_gpu::{plan::Op, GpuTimes, WgpuBackbone};
 
 use crate::astyx;
 use crate::demo::{percentile, Mono};
+use crate::nuscenes::rig::{self, RigFrame};
 
 /// Where the CNN runs (`kpbev bench --backend`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -56,19 +57,65 @@ impl Backbone for Timed<'_> {
 pub struct Options {
     pub repeat: u32,
     pub backend: Backend,
-    /// The convs on two threads ([`crate::threads::TwoThreads`]).
+    /// The convs and point loops on two threads ([`crate::threads::TwoThreads`]).
     pub two_threads: bool,
     /// Every cell computed ([`Detector::set_dense`]) instead of the sparse default.
     pub dense: bool,
 }
 
+/// The frames a benchmark runs.
+pub enum Input {
+    /// Astyx frames (dataset root, frame ids): one radar, one sweep.
+    Astyx(std::path::PathBuf, std::ops::Range<u32>),
+    /// nuScenes radar files as 5 radars × 5 sweeps.
+    Rig(Vec<RigFrame>),
+}
+
+impl Input {
+    /// The frames as pushed: per frame its sweeps and the detection time.
+    pub fn frames(&self) -> Result<Vec<RigFrame>, String> {
+        match self {
+            Input::Rig(f) => Ok(f.clone()),
+            Input::Astyx(root, ids) => ids
+                .clone()
+                .map(|id| {
+                    let pts = astyx::read_points(root, id).map_err(|e| e.to_string())?;
+                    let points = pts.iter().map(|p| [p.x, p.y, p.v_r, p.rcs]).collect();
+                    let id = Pose::IDENTITY;
+                    let sweep = rig::RigSweep {
+                        sensor: 0,
+                        timestamp_us: 0,
+                        translation: id.translation,
+                        rotation: id.rotation,
+                        points,
+                    };
+                    Ok(RigFrame { timestamp_us: 0, sweeps: vec![sweep] })
+                })
+                .collect(),
+        }
+    }
+
+    fn capacities(&self) -> Capacities {
+        match self {
+            Input::Astyx(..) => {
+                Capacities { max_sensors: 1, sweeps_per_sensor: 1, max_points_per_sweep: 16_384, max_detections: 500 }
+            }
+            Input::Rig(_) => Capacities {
+                max_sensors: 5,
+                sweeps_per_sensor: 5,
+                max_points_per_sweep: rig::MAX_POINTS as u32,
+                max_detections: 500,
+            },
+        }
+    }
+}
+
 /// Runs the benchmark and returns the report.
-pub fn bench(model: &[u8], root: &Path, frames: std::ops::Range<u32>, o: Options) -> Result<String, String> {
+pub fn bench(model: &[u8], input: &Input, o: Options) -> Result<String, String> {
     let Options { repeat, backend, two_threads, dense } = o;
-    let caps = Capacities { max_sensors: 1, sweeps_per_sensor: 1, max_points_per_sweep: 16_384, max_detections: 500 };
+    let caps = input.capacities();
     let need = arena_bytes(model, &caps).map_err(|e| e.to_string())?;
-    let pts: Vec<_> =
-        frames.map(|id| astyx::read_points(root, id).map_err(|e| e.to_string())).collect::<Result<_, _>>()?;
+    let pts = input.frames()?;
     let mut arena = vec![0u8; need];
     let clock = Mono(Instant::now());
     let mut det = Detector::new(model, &caps, &mut arena).map_err(|e| e.to_string())?;
@@ -79,9 +126,9 @@ pub fn bench(model: &[u8], root: &Path, frames: std::ops::Range<u32>, o: Options
     det.set_dense(dense);
     let threads = match (two_threads, dense) {
         (false, false) => "one thread, sparse",
-        (true, false) => "convs on two threads, sparse",
+        (true, false) => "two threads, sparse",
         (false, true) => "one thread, dense",
-        (true, true) => "convs on two threads, dense",
+        (true, true) => "two threads, dense",
     };
     match backend {
         Backend::Cpu => {
@@ -117,17 +164,21 @@ pub fn bench(model: &[u8], root: &Path, frames: std::ops::Range<u32>, o: Options
 /// Every frame `repeat` times, one `detect` each (reset between frames); the stage times.
 fn run_frames(
     det: &mut Detector<'_>,
-    pts: &[Vec<kpbev_core::RadarPoint>],
+    frames: &[RigFrame],
     repeat: u32,
     max_detections: u32,
 ) -> Result<Vec<StageTimes>, String> {
     let mut out = vec![Detection::default(); max_detections as usize];
     let mut times = Vec::new();
+    let sweeps: Vec<Vec<_>> = frames.iter().map(|f| f.sweeps.iter().map(|s| s.radar_points()).collect()).collect();
     for _ in 0..repeat {
-        for p in pts {
+        for (f, pts) in frames.iter().zip(&sweeps) {
             det.reset();
-            det.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, p).map_err(|e| e.to_string())?;
-            det.detect(0, &Pose::IDENTITY, &mut out).map_err(|e| e.to_string())?;
+            for (s, p) in f.sweeps.iter().zip(pts) {
+                det.push_sweep(s.sensor, s.timestamp_us, &s.sensor_to_ego(), &Pose::IDENTITY, p)
+                    .map_err(|e| e.to_string())?;
+            }
+            det.detect(f.timestamp_us, &Pose::IDENTITY, &mut out).map_err(|e| e.to_string())?;
             times.push(*det.stage_times());
         }
     }

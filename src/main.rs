@@ -122,12 +122,20 @@ enum Cmd {
         /// First measure this machine's f32 FMA peak (this build, `--threads` threads; ~1 s).
         #[arg(long)]
         peak: bool,
-        /// 1, or 2: the convs split their output channels over two threads (same results).
+        /// 1, or 2: the convs and the point loops split over two threads (same results).
         #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=2))]
         threads: u32,
         /// Compute every cell of every conv (the default skips the background: same results).
         #[arg(long)]
         dense: bool,
+        /// Run nuScenes radar files of this directory as 5 radars × 5 sweeps, 25 files a frame
+        /// in name order (`--frames` counts those frames), instead of Astyx.
+        #[arg(long)]
+        nuscenes_files: Option<PathBuf>,
+        /// Also write the sweeps it ran (mountings, times, points) as JSON, for another
+        /// implementation to run the same frames (benches/compare.py).
+        #[arg(long)]
+        sweeps_json: Option<PathBuf>,
     },
     /// Write a synthetic dataset in the nuScenes v1.0-mini layout (no licence attached).
     Sim {
@@ -276,15 +284,38 @@ fn run(cli: Cli) -> Result<(), String> {
             eprintln!("wrote {}", out.display());
             Ok(())
         }
-        Cmd::Bench { model, astyx: root, frames, repeat, backend, peak, threads, dense } => {
-            let root = root.or_else(astyx::default_root).ok_or("the Astyx dataset is absent: pass --astyx DIR")?;
+        Cmd::Bench {
+            model,
+            astyx: root,
+            frames,
+            repeat,
+            backend,
+            peak,
+            threads,
+            dense,
+            nuscenes_files,
+            sweeps_json,
+        } => {
             let (a, b) = parse_range(&frames)?;
+            let input = match nuscenes_files {
+                Some(dir) => kpbev::bench::Input::Rig(kpbev::nuscenes::rig::frames(&dir, a..b)?),
+                None => {
+                    let root =
+                        root.or_else(astyx::default_root).ok_or("the Astyx dataset is absent: pass --astyx DIR")?;
+                    kpbev::bench::Input::Astyx(root, a..b)
+                }
+            };
+            if let Some(path) = sweeps_json {
+                let json = serde_json::to_string(&serde_json::json!({ "frames": input.frames()? }))
+                    .map_err(|e| e.to_string())?;
+                std::fs::write(&path, json).map_err(|e| format!("{}: {e}", path.display()))?;
+            }
             let bytes = std::fs::read(&model).map_err(|e| format!("{}: {e}", model.display()))?;
             if peak {
                 print!("{}", kpbev::peak::report(threads as usize, 1.0));
             }
             let o = kpbev::bench::Options { repeat: repeat.max(1), backend, two_threads: threads == 2, dense };
-            let r = kpbev::bench::bench(&bytes, &root, a..b, o)?;
+            let r = kpbev::bench::bench(&bytes, &input, o)?;
             print!("{r}");
             Ok(())
         }

@@ -223,7 +223,7 @@ fn bench_on_two_threads() {
     let m = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/model-v1.safetensors");
     let (ok, out, err) = kpbev(&["bench", "--model", m, "--astyx", s(&root), "--frames", "320..322", "--threads", "2"]);
     assert!(ok, "{err}");
-    assert!(out.starts_with("2 frames, arena ") && out.contains("convs on two threads"), "{out}");
+    assert!(out.starts_with("2 frames, arena ") && out.contains("two threads, sparse"), "{out}");
     let (ok, _, err) = kpbev(&["bench", "--model", m, "--astyx", s(&root), "--frames", "320..322", "--threads", "3"]);
     assert!(!ok && err.contains("--threads"), "{err}");
 }

@@ -26,14 +26,14 @@ fn exact_size_at_every_offset() {
 /// Pinned arena bytes of each reduced preset at `caps(2)`. A change here is a change of the
 /// memory contract: update the table only on purpose, and say so in the commit.
 const PINNED: [(&str, usize); 8] = [
-    ("pointpillars-ss", 11537599),
-    ("pointpillars-ms", 12854975),
-    ("kppillars-ss", 42785919),
-    ("kppillars-ms", 44152447),
-    ("kpbev-ss", 22041151),
-    ("kpbev-ms", 24149119),
-    ("kppillarsbev-ss", 53289407),
-    ("kppillarsbev-ms", 55446591),
+    ("pointpillars-ss", 11862719),
+    ("pointpillars-ms", 13180095),
+    ("kppillars-ss", 43111103),
+    ("kppillars-ms", 44477631),
+    ("kpbev-ss", 22366271),
+    ("kpbev-ms", 24474239),
+    ("kppillarsbev-ss", 53614591),
+    ("kppillarsbev-ms", 55771775),
 ];
 
 #[test]
@@ -134,6 +134,13 @@ fn formula(cfg: &kpbev_core::Config, caps: &Capacities, f16: bool) -> usize {
         a0 * rc * e,
         (cp + 7).max(rc) * 4,
         rc * 4,
+        rc * e,
+        // The second thread's scratch: input, output, candidates, neighbours, accumulators.
+        (cp + 7).max(rc) * 4,
+        rc * 4,
+        n * 8,
+        cfg.max_neighbors as usize * 4,
+        (k * cmax + cmax) * 4,
         rc * e,
     ]
     .iter()

@@ -254,7 +254,7 @@ fn stage_by_stage(r: &mut Report, cfg: &Config, model: &[u8], g: &HashMap<&str, 
         let c = pre.channels as usize;
         let (mut ping, mut pong) = (vec![0f32; n * c], vec![0f32; n * c]);
         let buf = PreBuffers { ping: &mut ping, pong: &mut pong, cand: &mut cand, nb: &mut nb, acc: &mut acc };
-        preprocess(&pre, k, &index, &pos, n, &mut feat, cp, &mut wc, buf).expect("preprocess");
+        preprocess(&pre, k, &index, &pos, n, &mut feat, cp, &mut wc, buf, None).expect("preprocess");
         r.check("preprocess", &feat, g["points.out"], 1e-4);
     }
 
@@ -329,7 +329,7 @@ fn stage_by_stage(r: &mut Report, cfg: &Config, model: &[u8], g: &HashMap<&str, 
                     acc: &mut acc,
                     kp_out: &mut kp_out,
                 };
-                render_kpbev(&cfg.grid, i, rho_k, &pos, rows, &anchors, &pa, &index, &layers, buf);
+                render_kpbev(&cfg.grid, i, rho_k, &pos, rows, &anchors, &pa, &index, &layers, buf, None);
             }
         }
         let want = g[format!("render.{i}").as_str()];

@@ -171,7 +171,7 @@ fn hand_kpbev_renderer() {
         acc: &mut acc,
         kp_out: &mut kp_out,
     };
-    render_kpbev(&g, 0, c["rho_k"].as_f64().unwrap() as f32, &pos, f, &anchors, &pa, &idx, &layers, buf);
+    render_kpbev(&g, 0, c["rho_k"].as_f64().unwrap() as f32, &pos, f, &anchors, &pa, &idx, &layers, buf, None);
     close(&point_feat, &flat(&c["expected_point_features"]), "kpbev point features");
     close(&anchor_feat, &flat(&c["expected_rows"]), "kpbev rows");
 }

@@ -19,6 +19,7 @@ use crate::nn::backbone::BackboneBuffers;
 use crate::nn::fpn::FpnBuffers;
 use crate::nn::head::HeadBuffers;
 use crate::nn::sparse::Map;
+use crate::point::scratch::Scratch;
 use crate::post::decode::DecodeBuffers;
 
 /// Alignment of every region.
@@ -340,6 +341,8 @@ pub struct PointPhase<'b, T> {
     pub input: &'b mut [f32],
     pub out: &'b mut [f32],
     pub kp_out: &'b mut [T],
+    /// The second half's scratch when the point loops run on two threads.
+    pub second: Scratch<'b, T>,
 }
 
 /// Carves the point-stage buffers from the phase region.
@@ -373,6 +376,14 @@ pub fn carve_points<'b, T: Pod>(c: &mut Carver<'b>, s: &Sizes) -> Result<PointPh
         input: c.take(add(s.point_channels, 7)?.max(rc))?,
         out: c.take(rc)?,
         kp_out: c.take(rc)?,
+        second: Scratch {
+            input: c.take(add(s.point_channels, 7)?.max(rc))?,
+            out: c.take(rc)?,
+            cand: c.take(n)?,
+            nb: c.take(s.max_neighbors)?,
+            acc: c.take(s.acc_len)?,
+            kp_out: c.take(rc)?,
+        },
     })
 }
 

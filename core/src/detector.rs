@@ -27,6 +27,7 @@ use crate::nn::sparse::{Exec, View};
 use crate::num::Elem;
 use crate::point::kpconv::Rows;
 use crate::point::preprocess::{preprocess, PreBuffers};
+use crate::point::scratch::Second;
 use crate::post::decode::decode;
 pub use crate::post::decode::Detection;
 use crate::render::kpbev::{render_kpbev, KpbevBuffers, KpbevLayers};
@@ -279,7 +280,7 @@ impl<'a> Detector<'a> {
         // Point stages.
         {
             let mut pc = Carver::new(&mut *phase);
-            let pp = carve_points::<T>(&mut pc, &sizes)?;
+            let mut pp = carve_points::<T>(&mut pc, &sizes)?;
             let cp = sizes.point_channels;
             let n = aggregate(&store, sizes.sensors, &cfg, t_ref, pose, pp.pos, pp.feat, cp, &mut stats);
             let t1 = now();
@@ -316,8 +317,9 @@ impl<'a> Detector<'a> {
                     nb: &mut *pp.nb,
                     acc: &mut *pp.acc,
                 };
+                let second = self.fork.map(|fork| Second { fork, scratch: pp.second.reborrow() });
                 stats.neighbor_lists_truncated +=
-                    preprocess(&pre, cfg.kernel_points as usize, &index, pos, n, pp.feat, cp, &mut wc, buf)?;
+                    preprocess(&pre, cfg.kernel_points as usize, &index, pos, n, pp.feat, cp, &mut wc, buf, second)?;
             }
             let t2 = now();
             times.preprocessing_ns = t2.saturating_sub(t1);
@@ -366,6 +368,7 @@ impl<'a> Detector<'a> {
                             [cfg.grid.x_min, cfg.grid.y_min],
                             rho,
                         );
+                        let second = self.fork.map(|fork| Second { fork, scratch: pp.second.reborrow() });
                         let buf = KpbevBuffers {
                             point_feat: &mut *pp.point_feat,
                             anchor_feat: &mut *pp.anchor_feat,
@@ -377,7 +380,7 @@ impl<'a> Detector<'a> {
                             kp_out: &mut *pp.kp_out,
                         };
                         stats.neighbor_lists_truncated +=
-                            render_kpbev(&cfg.grid, i, rho_k, pos, feat, &anchors, pa, &index, &layers, buf);
+                            render_kpbev(&cfg.grid, i, rho_k, pos, feat, &anchors, pa, &index, &layers, buf, second);
                     }
                 }
                 scatter(&anchors, pp.anchor_feat, rc, grid);

@@ -17,6 +17,7 @@
 //! ```
 
 pub mod boxes;
+pub mod rig;
 pub mod sweeps;
 pub mod tables;
 

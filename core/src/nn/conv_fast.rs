@@ -48,8 +48,8 @@ pub fn conv2d_fast<T: Elem>(
 static ZERO: [f32; 2 * XC + 1] = [0.0; 2 * XC + 1];
 
 /// `K`×`K` taps (`KK` = K²) at stride `S`; `WIN` = (XC − 1)·S + K input columns per tile row.
-/// Full blocks of `CO` output channels here; the last `c_out mod CO` channels go to the
-/// tiled kernel (stride 1) or the reference (stride 2). Tiles `skip` leaves out get its
+/// Blocks of `CO` output channels, the last one possibly partial (`c_out mod CO` channels,
+/// the rest of its lanes computed on zero weights and dropped). Tiles `skip` leaves out get its
 /// background.
 ///
 /// Per block, the input channels go in chunks of [`CH`]: their weights are first staged as
@@ -71,16 +71,17 @@ fn run<T: Elem, const K: usize, const KK: usize, const S: usize, const WIN: usiz
     let (oh, ow) = (out_size(h, K, S), out_size(w, K, S));
     let plane = oh * ow;
     let per_out = c_in * KK;
-    let full = c_out / CO * CO;
     let Some(zero) = ZERO.get(..WIN).and_then(|z| <&[f32; WIN]>::try_from(z).ok()) else { return };
     let mut staged = [[[[0.0f32; 8]; 2]; KK]; CH];
-    for co0 in (0..full).step_by(CO) {
+    for co0 in (0..c_out).step_by(CO) {
+        // The last block may be partial: its missing channels get zero weights and are not stored.
+        let nco = CO.min(c_out - co0);
         for ci0 in (0..c_in).step_by(CH) {
             let nci = CH.min(c_in - ci0);
             for (ci, taps) in staged.iter_mut().enumerate().take(nci) {
                 for (c, (half, lane)) in (0..CO).map(|c| (c / 8, c % 8)).enumerate() {
                     let at = (co0 + c) * per_out + (ci0 + ci) * KK;
-                    let row = layer.w.get(at..at + KK).unwrap_or(&[]);
+                    let row = if c < nco { layer.w.get(at..at + KK).unwrap_or(&[]) } else { &[] };
                     for (t, d) in taps.iter_mut().enumerate() {
                         if let Some(v) = d.get_mut(half).and_then(|v| v.get_mut(lane)) {
                             *v = row.get(t).map_or(0.0, |v| v.to_f32());
@@ -96,14 +97,14 @@ fn run<T: Elem, const K: usize, const KK: usize, const S: usize, const WIN: usiz
                     if let Some(k) = skip {
                         if k.inactive(at, nx) {
                             if first {
-                                k.fill(out, plane, at, nx, co0, CO);
+                                k.fill(out, plane, at, nx, co0, nco);
                             }
                             continue;
                         }
                     }
                     // acc[j][v][l]: column j, channel co0 + 8v + l.
                     let mut acc = [[[0.0f32; 8]; 2]; XC];
-                    for (c, (half, lane)) in (0..CO).map(|c| (c / 8, c % 8)).enumerate() {
+                    for (c, (half, lane)) in (0..nco).map(|c| (c / 8, c % 8)).enumerate() {
                         let b = layer.bias.get(co0 + c).copied().unwrap_or(0.0);
                         let base = (co0 + c) * plane + at;
                         let old = out.get(base..base + nx).unwrap_or(&[]);
@@ -165,7 +166,7 @@ fn run<T: Elem, const K: usize, const KK: usize, const S: usize, const WIN: usiz
                         }
                     }
                     let acc = [[a0, b0], [a1, b1], [a2, b2], [a3, b3]];
-                    for (c, (half, lane)) in (0..CO).map(|c| (c / 8, c % 8)).enumerate() {
+                    for (c, (half, lane)) in (0..nco).map(|c| (c / 8, c % 8)).enumerate() {
                         let base = (co0 + c) * plane + at;
                         if let Some(o) = out.get_mut(base..base + nx) {
                             for (d, col) in o.iter_mut().zip(acc.iter()) {
@@ -175,23 +176,6 @@ fn run<T: Elem, const K: usize, const KK: usize, const S: usize, const WIN: usiz
                         }
                     }
                 }
-            }
-        }
-    }
-    if full < c_out {
-        let rest = Packed {
-            w: layer.w.get(full * per_out..).unwrap_or(&[]),
-            bias: layer.bias.get(full..).unwrap_or(&[]),
-            kernel_points: &[],
-            c_in,
-            c_out: c_out - full,
-        };
-        if let Some(o) = out.get_mut(full * plane..) {
-            if S == 1 {
-                let skip = skip.map(|k| k.from_channel(full));
-                crate::nn::conv_tiled::conv2d_tiled(x, s, &rest, o, accumulate, relu, skip);
-            } else {
-                crate::nn::conv::conv2d_reference(x, s, &rest, o, accumulate, relu);
             }
         }
     }

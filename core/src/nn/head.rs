@@ -42,8 +42,8 @@ pub fn heads<T: Elem>(
     let shape = ConvShape { h: hh, w: hw, k: 3, stride: 1 };
     let hc = cfg.head_channels as usize;
     let f = cfg.fpn_channels as usize;
-    let [ta, tb] = &mut buf.tower;
     for (g, grp) in cfg.groups().iter().enumerate() {
+        let [ta, tb] = &mut buf.tower;
         let mut cur = 0usize; // 0: x, 1: ta, 2: tb
         for t in 0..cfg.head_convs as usize {
             let c_in = if t == 0 { f } else { hc };
@@ -59,20 +59,40 @@ pub fn heads<T: Elem>(
                 cur = 1;
             }
         }
-        let (src, c_in) = match cur {
-            1 => (ta.view(), hc),
-            2 => (tb.view(), hc),
-            _ => (x, f),
-        };
         let n = grp.num_classes as usize;
         let first = grp.first_class as usize;
-        let cls = wc.conv(c_in, n, 3)?;
-        if let Some(mut dst) = channels(&mut buf.cls, first, n, plane) {
-            conv(src, shape, &cls, &mut dst, false, false, ex);
-        }
-        let reg = wc.conv(c_in, REG_OUTPUTS, 3)?;
-        if let Some(mut dst) = channels(&mut buf.reg, g * REG_OUTPUTS, REG_OUTPUTS, plane) {
-            conv(src, shape, &reg, &mut dst, false, false, ex);
+        // The classification and regression convs read the same map and their weights are
+        // consecutive: one conv of n + 6 channels into the free tower buffer, then copied out
+        // (one block of the fast kernel instead of two thin convs).
+        let [ta, tb] = &mut buf.tower;
+        let (src, c_in, free) = match cur {
+            1 => (ta.view(), hc, tb),
+            2 => (tb.view(), hc, ta),
+            _ => (x, f, ta),
+        };
+        let both = n + REG_OUTPUTS;
+        let fits = free.x.len() >= both * plane && (!ex.sparse || (free.bg.len() >= both && free.mask.len() >= plane));
+        if fits {
+            let layer = wc.conv(c_in, both, 3)?;
+            conv(src, shape, &layer, free, false, false, ex);
+            let (c, r) = free.x.split_at(n * plane);
+            if let Some(d) = buf.cls.x.get_mut(first * plane..(first + n) * plane) {
+                d.copy_from_slice(c.get(..n * plane).unwrap_or(&[]));
+            }
+            if let Some(d) = buf.reg.x.get_mut(g * REG_OUTPUTS * plane..(g + 1) * REG_OUTPUTS * plane) {
+                if let Some(v) = r.get(..REG_OUTPUTS * plane) {
+                    d.copy_from_slice(v);
+                }
+            }
+        } else {
+            let cls = wc.conv(c_in, n, 3)?;
+            if let Some(mut dst) = channels(&mut buf.cls, first, n, plane) {
+                conv(src, shape, &cls, &mut dst, false, false, ex);
+            }
+            let reg = wc.conv(c_in, REG_OUTPUTS, 3)?;
+            if let Some(mut dst) = channels(&mut buf.reg, g * REG_OUTPUTS, REG_OUTPUTS, plane) {
+                conv(src, shape, &reg, &mut dst, false, false, ex);
+            }
         }
     }
     Ok(())

@@ -2,3 +2,4 @@
 
 pub mod kpconv;
 pub mod preprocess;
+pub mod scratch;

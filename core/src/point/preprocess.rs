@@ -7,7 +7,9 @@ use crate::grid::neighbors::RadiusIndex;
 use crate::model::config::{Preprocess, RAW_FEATURES};
 use crate::model::weights::WeightCursor;
 use crate::num::Elem;
+use crate::par::split_rows;
 use crate::point::kpconv::{kpconv_at, Rows};
+use crate::point::scratch::{Scratch, Second};
 
 /// Scratch of the preprocessing.
 pub struct PreBuffers<'b, T> {
@@ -20,7 +22,8 @@ pub struct PreBuffers<'b, T> {
 
 /// Runs the layers over `n` points; `feat` has `stride` columns, the raw features in the
 /// first 5, and receives the output in columns `5 .. 5 + channels`. Returns the number of
-/// truncated neighbour lists (counted in the first layer).
+/// truncated neighbour lists (counted in the first layer). With `second`, each layer's loop
+/// over the points runs as two halves at once.
 #[allow(clippy::too_many_arguments)]
 pub fn preprocess<T: Elem>(
     p: &Preprocess,
@@ -32,9 +35,15 @@ pub fn preprocess<T: Elem>(
     stride: usize,
     weights: &mut WeightCursor<'_, T>,
     buf: PreBuffers<'_, T>,
+    second: Option<Second<'_, T>>,
 ) -> Result<u32, Error> {
     let c = p.channels as usize;
     let PreBuffers { ping, pong, cand, nb, acc } = buf;
+    let mut first = Scratch { input: &mut [], out: &mut [], cand, nb, acc, kp_out: &mut [] };
+    let (fork, mut other) = match second {
+        Some(s) => (Some(s.fork), Some(s.scratch)),
+        None => (None, None),
+    };
     let mut truncated = 0u32;
     let mut c_in = RAW_FEATURES;
     for l in 0..p.layers as usize {
@@ -46,15 +55,23 @@ pub fn preprocess<T: Elem>(
         } else {
             (Rows { data: pong, stride: c, offset: 0, channels: c }, &mut *ping)
         };
-        for i in 0..n {
-            let Some(q) = pos.get(2 * i..2 * i + 2) else { break };
-            let q = [q[0], q[1]];
-            let (k, trunc) = index.query(pos, q, cand, nb);
-            if l == 0 && trunc {
-                truncated += 1;
+        let rows = |r: core::ops::Range<usize>, sc: &mut Scratch<'_, T>, out: &mut [T]| -> u32 {
+            let (start, mut truncated) = (r.start, 0);
+            for i in r {
+                let Some(q) = pos.get(2 * i..2 * i + 2) else { break };
+                let q = [q[0], q[1]];
+                let (k, trunc) = index.query(pos, q, sc.cand, sc.nb);
+                truncated += trunc as u32;
+                let j = i - start;
+                let Some(o) = out.get_mut(j * c..j * c + c) else { break };
+                kpconv_at(q, sc.nb.get(..k).unwrap_or(&[]), pos, src, &layer, p.rho_k, sc.acc, o);
             }
-            let Some(o) = dst.get_mut(i * c..i * c + c) else { break };
-            kpconv_at(q, nb.get(..k).unwrap_or(&[]), pos, src, &layer, p.rho_k, acc, o);
+            truncated
+        };
+        let dst = dst.get_mut(..n * c).unwrap_or(&mut []);
+        let t = split_rows(n, c, &mut first, fork.zip(other.as_mut()), dst, &rows);
+        if l == 0 {
+            truncated += t;
         }
         c_in = c;
     }

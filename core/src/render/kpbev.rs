@@ -8,7 +8,9 @@ use crate::model::config::Grid;
 use crate::model::weights::Packed;
 use crate::nn::linear::linear_relu;
 use crate::num::Elem;
+use crate::par::split_rows;
 use crate::point::kpconv::{kpconv_at, Rows};
+use crate::point::scratch::{Scratch, Second};
 
 /// The three layers of one scale.
 pub struct KpbevLayers<'w, T> {
@@ -32,6 +34,7 @@ pub struct KpbevBuffers<'b, T> {
 }
 
 /// Renders one scale into per-anchor features; returns the number of truncated neighbour lists.
+/// With `second`, the point loop and the anchor loop each run as two halves at once.
 #[allow(clippy::too_many_arguments)]
 pub fn render_kpbev<T: Elem>(
     grid: &Grid,
@@ -44,54 +47,79 @@ pub fn render_kpbev<T: Elem>(
     index: &RadiusIndex<'_>,
     layers: &KpbevLayers<'_, T>,
     buf: KpbevBuffers<'_, T>,
+    second: Option<Second<'_, T>>,
 ) -> u32 {
     let KpbevBuffers { point_feat, anchor_feat, input, out, cand, nb, acc, kp_out } = buf;
+    let mut first = Scratch { input, out, cand, nb, acc, kp_out };
+    let (fork, mut other) = match second {
+        Some(s) => (Some(s.fork), Some(s.scratch)),
+        None => (None, None),
+    };
     let c = layers.linear1.c_out;
     let cp = feat.channels;
     let w = grid.width(scale).max(1);
     let n = point_anchor.len();
-    for (i, p) in pos.chunks_exact(2).enumerate().take(n) {
-        let a = point_anchor.get(i).copied().unwrap_or(u32::MAX) as usize;
-        let (Some(&cell), Some(m), Some(&cnt)) =
-            (anchors.cell.get(a), anchors.centroid.get(2 * a..2 * a + 2), anchors.count.get(a))
-        else {
-            continue;
-        };
-        let xa = anchor_of(grid, scale, cell as usize % w, cell as usize / w);
-        let Some(inp) = input.get_mut(..cp + 7) else { return 0 };
-        for (d, v) in inp.iter_mut().zip(feat.row(i).iter()) {
-            *d = v.to_f32();
-        }
-        let extra = [p[0] - xa[0], p[1] - xa[1], p[0] - m[0], p[1] - m[1], m[0], m[1], cnt as f32];
-        if let Some(e) = inp.get_mut(cp..cp + 7) {
-            e.copy_from_slice(&extra);
-        }
-        linear_relu(inp, &layers.linear1, out);
-        if let Some(dst) = point_feat.get_mut(i * c..i * c + c) {
-            for (d, v) in dst.iter_mut().zip(out.iter()) {
-                *d = T::from_f32(*v);
+    // Per point: [f ‖ x − x_a ‖ x − x_c ‖ x_c ‖ n] → Linear 1.
+    let points = |r: core::ops::Range<usize>, sc: &mut Scratch<'_, T>, rows: &mut [T]| -> u32 {
+        let start = r.start;
+        for i in r {
+            let a = point_anchor.get(i).copied().unwrap_or(u32::MAX) as usize;
+            let (Some(p), Some(&cell), Some(m), Some(&cnt)) = (
+                pos.get(2 * i..2 * i + 2),
+                anchors.cell.get(a),
+                anchors.centroid.get(2 * a..2 * a + 2),
+                anchors.count.get(a),
+            ) else {
+                continue;
+            };
+            let xa = anchor_of(grid, scale, cell as usize % w, cell as usize / w);
+            let Some(inp) = sc.input.get_mut(..cp + 7) else { return 0 };
+            for (d, v) in inp.iter_mut().zip(feat.row(i).iter()) {
+                *d = v.to_f32();
+            }
+            let extra = [p[0] - xa[0], p[1] - xa[1], p[0] - m[0], p[1] - m[1], m[0], m[1], cnt as f32];
+            if let Some(e) = inp.get_mut(cp..cp + 7) {
+                e.copy_from_slice(&extra);
+            }
+            linear_relu(inp, &layers.linear1, sc.out);
+            let j = i - start;
+            if let Some(dst) = rows.get_mut(j * c..j * c + c) {
+                for (d, v) in dst.iter_mut().zip(sc.out.iter()) {
+                    *d = T::from_f32(*v);
+                }
             }
         }
-    }
+        0
+    };
+    let pf_rows = point_feat.get_mut(..n * c).unwrap_or(&mut []);
+    split_rows(n, c, &mut first, fork.zip(other.as_mut()), pf_rows, &points);
     let pf = Rows { data: &*point_feat, stride: c, offset: 0, channels: c };
     let c2 = layers.linear2.c_out;
-    let mut truncated = 0;
-    for a in 0..anchors.len {
-        let Some(&cell) = anchors.cell.get(a) else { break };
-        let q = anchor_of(grid, scale, cell as usize % w, cell as usize / w);
-        let (k, trunc) = index.query(pos, q, cand, nb);
-        truncated += trunc as u32;
-        kpconv_at(q, nb.get(..k).unwrap_or(&[]), pos, pf, &layers.kpconv, rho_k, acc, kp_out);
-        let Some(inp) = input.get_mut(..c) else { break };
-        for (d, v) in inp.iter_mut().zip(kp_out.iter()) {
-            *d = v.to_f32();
-        }
-        linear_relu(inp, &layers.linear2, out);
-        if let Some(dst) = anchor_feat.get_mut(a * c2..a * c2 + c2) {
-            for (d, v) in dst.iter_mut().zip(out.iter()) {
-                *d = T::from_f32(*v);
+    // Per anchor: KPConv over the points within ρ → Linear 2.
+    let anchor_rows = |r: core::ops::Range<usize>, sc: &mut Scratch<'_, T>, rows: &mut [T]| -> u32 {
+        let start = r.start;
+        let mut truncated = 0;
+        for a in r {
+            let Some(&cell) = anchors.cell.get(a) else { break };
+            let q = anchor_of(grid, scale, cell as usize % w, cell as usize / w);
+            let (k, trunc) = index.query(pos, q, sc.cand, sc.nb);
+            truncated += trunc as u32;
+            kpconv_at(q, sc.nb.get(..k).unwrap_or(&[]), pos, pf, &layers.kpconv, rho_k, sc.acc, sc.kp_out);
+            let Some(inp) = sc.input.get_mut(..c) else { break };
+            for (d, v) in inp.iter_mut().zip(sc.kp_out.iter()) {
+                *d = v.to_f32();
+            }
+            linear_relu(inp, &layers.linear2, sc.out);
+            let j = a - start;
+            if let Some(dst) = rows.get_mut(j * c2..j * c2 + c2) {
+                for (d, v) in dst.iter_mut().zip(sc.out.iter()) {
+                    *d = T::from_f32(*v);
+                }
             }
         }
-    }
-    truncated
+        truncated
+    };
+    let len = anchors.len.min(anchors.cell.len());
+    let af_rows = anchor_feat.get_mut(..len * c2).unwrap_or(&mut []);
+    split_rows(len, c2, &mut first, fork.zip(other.as_mut()), af_rows, &anchor_rows)
 }
