@@ -227,3 +227,51 @@ fn bench_on_two_threads() {
     let (ok, _, err) = kpbev(&["bench", "--model", m, "--astyx", s(&root), "--frames", "320..322", "--threads", "3"]);
     assert!(!ok && err.contains("--threads"), "{err}");
 }
+
+/// `kpbev bench --nuscenes-files`: real nuScenes radar files as 5 radars × 5 sweeps, the sweeps
+/// it ran written as JSON (what benches/compare.py feeds the reference); too few files is an error.
+#[test]
+fn bench_on_nuscenes_files() {
+    let Some(dir) = kpbev::nuscenes::rig::default_dir() else {
+        eprintln!("skipping: ../shared/datasets/nuscenes-mini-radar-front is absent");
+        return;
+    };
+    let m = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/model-v1.safetensors");
+    let tmp = std::env::temp_dir().join(format!("kpbev-sweeps-{}.json", std::process::id()));
+    let args =
+        ["bench", "--model", m, "--nuscenes-files", s(&dir), "--frames", "1..3", "--dense", "--sweeps-json", s(&tmp)];
+    let (ok, out, err) = kpbev(&args);
+    assert!(ok, "{err}");
+    assert!(out.starts_with("2 frames, arena ") && out.contains("one thread, dense"), "{out}");
+    let j: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&tmp).unwrap()).unwrap();
+    std::fs::remove_file(&tmp).ok();
+    let frames = j["frames"].as_array().unwrap();
+    assert_eq!(frames.len(), 2);
+    let files = kpbev::nuscenes::rig::files(&dir).unwrap();
+    for (f, frame) in frames.iter().enumerate() {
+        let sweeps = frame["sweeps"].as_array().unwrap();
+        assert_eq!(sweeps.len(), 25);
+        for (k, sw) in sweeps.iter().enumerate() {
+            assert_eq!(sw["sensor"].as_u64().unwrap() as usize, k / 5);
+            let dt = frame["timestamp_us"].as_u64().unwrap() - sw["timestamp_us"].as_u64().unwrap();
+            assert_eq!(dt, (4 - k as u64 % 5) * kpbev::nuscenes::rig::SWEEP_INTERVAL_US);
+            // The points are the file's, through the devkit's default filters.
+            let want: Vec<_> = kpbev::pcd::read(&files[(f + 1) * 25 + k])
+                .unwrap()
+                .iter()
+                .filter(|p| p.passes_default_filters())
+                .map(|p| p.radar_point())
+                .collect();
+            let got = sw["points"].as_array().unwrap();
+            assert!(!want.is_empty() && got.len() == want.len().min(125));
+            for (g, w) in got.iter().zip(&want) {
+                assert_eq!(g[0].as_f64().unwrap() as f32, w.x);
+                assert_eq!(g[2].as_f64().unwrap() as f32, w.v_r);
+            }
+        }
+    }
+    let n = files.len() / 25;
+    let (ok, _, err) =
+        kpbev(&["bench", "--model", m, "--nuscenes-files", s(&dir), "--frames", &format!("0..{}", n + 1)]);
+    assert!(!ok && err.contains(&format!("frame {n} needs files")), "{err}");
+}
