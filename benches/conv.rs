@@ -1,7 +1,8 @@
 //! The dense conv kernels on the shapes of real layers (Astyx grid, compact and paper
 //! backbones): the reference kernel, the register-tiled one and the fast one (what `conv2d`
-//! dispatches to), with GFLOP/s printed per shape and as a fraction of this machine's measured
-//! FMA peak (`kpbev::peak`, same build, one thread). Run:
+//! dispatches to), and the fast one split over two threads (`conv2d_par` with
+//! `kpbev::threads::TwoThreads`), with GFLOP/s printed per shape and as a fraction of this
+//! machine's measured FMA peak (`kpbev::peak`, same build, same thread count). Run:
 //! `RUSTFLAGS="-C target-cpu=native" cargo bench --bench conv`.
 
 use std::hint::black_box;
@@ -9,12 +10,13 @@ use std::time::Instant;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use kpbev_core::model::weights::Packed;
-use kpbev_core::nn::conv::{conv2d, conv2d_reference, out_size, ConvShape};
+use kpbev_core::nn::conv::{conv2d, conv2d_par, conv2d_reference, out_size, ConvShape};
 use kpbev_core::nn::conv_tiled::conv2d_tiled;
 
 fn bench(c: &mut Criterion) {
     let peak = kpbev::peak::fma_gflops_one_thread(1.0);
-    eprintln!("FMA peak (one thread, this build, fma {}): {peak:.1} GFLOP/s", kpbev::peak::has_fma());
+    let peak2 = kpbev::peak::fma_gflops(2, 1.0);
+    eprintln!("FMA peak (this build, fma {}): {peak:.1} GFLOP/s one thread, {peak2:.1} two", kpbev::peak::has_fma());
     // (name, c_in, c_out, h, w, k, stride)
     let shapes = [
         ("stem0 64->32 192x192 3x3", 64, 32, 192, 192, 3, 1),
@@ -35,23 +37,29 @@ fn bench(c: &mut Criterion) {
         let (oh, ow) = (out_size(h, k, stride), out_size(w, k, stride));
         let mut out = vec![0.0f32; c_out * oh * ow];
         let flops = 2.0 * (c_out * c_in * k * k * oh * ow) as f64;
-        for kernel in ["reference", "tiled", "dispatch"] {
+        for kernel in ["reference", "tiled", "dispatch", "two threads"] {
             if kernel == "tiled" && stride != 1 {
                 continue;
             }
             let run = |out: &mut [f32]| match kernel {
                 "reference" => conv2d_reference(black_box(&x), s, &layer, out, false, true),
                 "tiled" => conv2d_tiled(black_box(&x), s, &layer, out, false, true, None),
-                _ => conv2d(black_box(&x), s, &layer, out, false, true),
+                "dispatch" => conv2d(black_box(&x), s, &layer, out, false, true),
+                _ => conv2d_par(black_box(&x), s, &layer, out, false, true, Some(&kpbev::threads::TwoThreads), None),
             };
+            // Warm up (caches, and the two-thread pool's workers), then time.
+            for _ in 0..3 {
+                run(&mut out);
+            }
             let t = Instant::now();
-            let reps = 5;
+            let reps = 10;
             for _ in 0..reps {
                 run(&mut out);
             }
             let secs = t.elapsed().as_secs_f64() / reps as f64;
             let gf = flops / secs / 1e9;
-            eprintln!("{name} [{kernel}]: {:.2} ms, {gf:.2} GFLOP/s, {:.0} % of peak", secs * 1e3, 100.0 * gf / peak);
+            let pk = if kernel == "two threads" { peak2 } else { peak };
+            eprintln!("{name} [{kernel}]: {:.2} ms, {gf:.2} GFLOP/s, {:.0} % of peak", secs * 1e3, 100.0 * gf / pk);
             g.bench_function(format!("{name}/{kernel}"), |bch| bch.iter(|| run(&mut out)));
         }
     }
