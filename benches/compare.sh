@@ -3,7 +3,8 @@
 # into target/native), makes .venv-bench (torch, onnx, onnxruntime; scripts/bench-venv.sh) and
 # runs benches/compare.py on the same model and frames for the core, PyTorch eager and ONNX
 # Runtime. The last line: `speedup vs pytorch: X.XX, vs onnxruntime: Y.YY`.
-# Usage: bash benches/compare.sh [--model M] [--frames A..B] [--repeat N]
+# Usage: bash benches/compare.sh [--model M] [--frames A..B] [--repeat N] [--threads 1|2]
+#        [--nuscenes-files DIR]   (real nuScenes radar files as 5 radars x 5 sweeps instead of Astyx)
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 RUSTFLAGS="-C target-cpu=native" CARGO_TARGET_DIR=target/native cargo build --release --bin kpbev >&2
