@@ -21,7 +21,7 @@ use kpbev_core::model::weights::{pack, weight_sizes, WeightCursor};
 use kpbev_core::nn::backbone::{backbone, dims, BackboneBuffers};
 use kpbev_core::nn::fpn::{fpn, FpnBuffers};
 use kpbev_core::nn::head::{heads, HeadBuffers};
-use kpbev_core::nn::sparse::{mark_nonzero, Exec, Map, View};
+use kpbev_core::nn::sparse::{mark_nonzero, Exec, Map, View, ZERO_BG};
 use kpbev_core::point::kpconv::Rows;
 use kpbev_core::point::preprocess::{preprocess, PreBuffers};
 use kpbev_core::post::decode::{decode, DecodeBuffers};
@@ -375,7 +375,7 @@ fn stage_by_stage(r: &mut Report, cfg: &Config, model: &[u8], g: &HashMap<&str, 
         })
         .collect();
     let grid_refs: Vec<View<'_>> =
-        grids.iter().zip(masks.iter()).map(|(v, m)| View { x: v.as_slice(), mask: m, bg: &[] }).collect();
+        grids.iter().zip(masks.iter()).map(|(v, m)| View { x: v.as_slice(), mask: m, bg: &ZERO_BG }).collect();
     let side = |_| (vec![0u8; h0 * w0], vec![0f32; 1024]);
     let mut sides: Vec<(Vec<u8>, Vec<f32>)> = (0..10).map(side).collect();
     {

@@ -23,7 +23,7 @@ use crate::model::weights::{pack, WeightCursor, WeightDtype};
 use crate::nn::backbone::backbone;
 use crate::nn::fpn::fpn;
 use crate::nn::head::heads;
-use crate::nn::sparse::{Exec, View};
+use crate::nn::sparse::{Exec, View, ZERO_BG};
 use crate::num::Elem;
 use crate::point::kpconv::Rows;
 use crate::point::preprocess::{preprocess, PreBuffers};
@@ -403,7 +403,7 @@ impl<'a> Detector<'a> {
             times.backbone_ns = th.saturating_sub(tb);
         } else {
             let ex = Exec { fork: self.fork, sparse: !self.dense };
-            let view = |i: usize| View { x: g[i], mask: &*grid_mask[i], bg: &[] };
+            let view = |i: usize| View { x: g[i], mask: &*grid_mask[i], bg: &ZERO_BG };
             let gv = [view(0), view(1), view(2), view(3)];
             backbone(&cfg, &gv, &mut wc, &mut cnn.backbone, ex)?;
             fpn(&cfg, &cnn.backbone.stage_out, &mut wc, &mut cnn.fpn, ex)?;

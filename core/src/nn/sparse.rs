@@ -18,9 +18,13 @@ pub struct Map<'b> {
     pub x: &'b mut [f32],
     /// One byte per cell of the plane, nonzero where the cell may differ from `bg`.
     pub mask: &'b mut [u8],
-    /// Per channel, the value of every cell whose mask is 0 (missing entries are 0).
+    /// Per channel, the value of every cell whose mask is 0.
     pub bg: &'b mut [f32],
 }
+
+/// The background of a rendered grid: zeros (`View::bg` of the grids).
+pub static ZERO_BG: [f32; crate::model::config::MAX_CHANNELS as usize] =
+    [0.0; crate::model::config::MAX_CHANNELS as usize];
 
 /// A read-only map (an input of a conv); `I` is the grids' storage type.
 #[derive(Clone, Copy)]
@@ -84,7 +88,10 @@ impl Skip<'_> {
 
 /// A conv layer on maps: `dst (+)= conv(src)`, optional ReLU, as [`conv2d_par`]. Sparse, it
 /// first marks `dst`'s mask (the old marks kept when accumulating) and background, then
-/// computes only tiles that touch the mask (all of them once most cells are active).
+/// computes only tiles that touch the mask (all of them once most cells are active). A map
+/// whose mask or background is shorter than its cells or channels is computed densely and
+/// marked all active (a missing mark reads as active), so a short buffer costs speed, never
+/// correctness.
 #[allow(clippy::too_many_arguments)]
 pub fn conv<I: Elem, T: Elem>(
     src: View<'_, I>,
@@ -95,22 +102,26 @@ pub fn conv<I: Elem, T: Elem>(
     relu: bool,
     ex: Exec<'_>,
 ) {
-    if !ex.sparse {
+    let cells = out_size(s.h, s.k, s.stride) * out_size(s.w, s.k, s.stride);
+    let fits = src.bg.len() >= layer.c_in && dst.bg.len() >= layer.c_out && dst.mask.len() >= cells;
+    if !ex.sparse || !fits {
         conv2d_par(src.x, s, layer, dst.x, accumulate, relu, ex.fork, None);
+        if ex.sparse {
+            dst.mask.fill(1);
+        }
         return;
     }
-    let border = (0..layer.c_in).any(|c| src.bg.get(c).is_some_and(|&v| v != 0.0));
+    let border = src.bg.iter().take(layer.c_in).any(|&v| v != 0.0);
     let active = dilate(src.mask, s, border, dst.mask, accumulate);
     background(layer, s.k * s.k, src.bg, dst.bg, accumulate, relu);
-    let cells = out_size(s.h, s.k, s.stride) * out_size(s.w, s.k, s.stride);
     // Mostly active: the mask checks would only cost.
     let skip = (active * 4 < cells * 3).then_some(Skip { mask: &*dst.mask, bg: &*dst.bg });
     conv2d_par(src.x, s, layer, dst.x, accumulate, relu, ex.fork, skip);
 }
 
-/// Marks output cell (oy, ox) when a tap of its window reads a marked input cell, or the
-/// zero padding while `border` (the input background is not zero); with `accumulate` the old
-/// marks stay. Returns the number of marked output cells.
+/// Marks output cell (oy, ox) when a tap of its window reads a marked input cell (or one past
+/// the end of `src`), or the zero padding while `border` (the input background is not zero);
+/// with `accumulate` the old marks stay. Returns the number of marked output cells.
 pub fn dilate(src: &[u8], s: ConvShape, border: bool, dst: &mut [u8], accumulate: bool) -> usize {
     let ConvShape { h, w, k, stride } = s;
     let p = k / 2;
@@ -125,7 +136,7 @@ pub fn dilate(src: &[u8], s: ConvShape, border: bool, dst: &mut [u8], accumulate
                     (0..k).any(|kx| {
                         let ix = (ox * stride + kx).wrapping_sub(p);
                         if iy < h && ix < w {
-                            src.get(iy * w + ix).is_some_and(|&m| m != 0)
+                            src.get(iy * w + ix).is_none_or(|&m| m != 0)
                         } else {
                             border
                         }
@@ -170,11 +181,12 @@ pub fn copy(src: View<'_>, len: usize, cells: usize, channels: usize, dst: &mut 
         d.copy_from_slice(v);
     }
     if ex.sparse {
-        if let (Some(d), Some(v)) = (dst.mask.get_mut(..cells), src.mask.get(..cells)) {
-            d.copy_from_slice(v);
-        }
-        for (c, d) in dst.bg.iter_mut().enumerate().take(channels) {
-            *d = src.bg.get(c).copied().unwrap_or(0.0);
+        match (dst.mask.get_mut(..cells), src.mask.get(..cells)) {
+            (Some(d), Some(v)) if src.bg.len() >= channels && dst.bg.len() >= channels => {
+                d.copy_from_slice(v);
+                dst.bg.iter_mut().zip(src.bg.iter()).take(channels).for_each(|(d, v)| *d = *v);
+            }
+            _ => dst.mask.fill(1),
         }
     }
 }
@@ -188,11 +200,15 @@ pub fn concat<I: Elem>(g: View<'_, I>, c: usize, cells: usize, at: usize, dst: &
         }
     }
     if ex.sparse {
+        if g.mask.len() < cells || g.bg.len() < c || dst.bg.len() < at + c {
+            dst.mask.fill(1);
+            return;
+        }
         for (d, &m) in dst.mask.iter_mut().take(cells).zip(g.mask.iter()) {
             *d |= m;
         }
-        for (ch, d) in dst.bg.iter_mut().skip(at).take(c).enumerate() {
-            *d = g.bg.get(ch).copied().unwrap_or(0.0);
+        for (d, v) in dst.bg.iter_mut().skip(at).zip(g.bg.iter()).take(c) {
+            *d = *v;
         }
     }
 }
@@ -318,7 +334,7 @@ mod tests {
         let (mut out, mut m, mut bg) = (vec![f32::NAN; c_out * h * w], vec![1u8; h * w], vec![0f32; c_out]);
         let mut dst = Map { x: &mut out, mask: &mut m, bg: &mut bg };
         conv(
-            View { x: &x, mask: &mask, bg: &[] },
+            View { x: &x, mask: &mask, bg: &ZERO_BG },
             s,
             &layer,
             &mut dst,
@@ -330,5 +346,33 @@ mod tests {
         for (i, v) in out.iter().enumerate() {
             assert_eq!(*v, b[i / (h * w)], "cell {i}");
         }
+    }
+
+    #[test]
+    fn short_masks_or_backgrounds_run_dense_and_mark_everything() {
+        // A background shorter than the channels: no skipping (it would fill unknown values),
+        // the dense result, and every output cell marked, so later convs skip nothing here.
+        let (c_in, c_out, h, w) = (3, 16, 8, 12);
+        let x: Vec<f32> = (0..c_in * h * w).map(|i| (i % 7) as f32 * 0.1).collect();
+        let wt: Vec<f32> = (0..c_out * c_in * 9).map(|i| (i % 5) as f32 * 0.05 - 0.1).collect();
+        let b = vec![0.5f32; c_out];
+        let layer = Packed { w: &wt, bias: &b, kernel_points: &[], c_in, c_out };
+        let s = ConvShape { h, w, k: 3, stride: 1 };
+        let mut dense = vec![0f32; c_out * h * w];
+        crate::nn::conv::conv2d(&x, s, &layer, &mut dense, false, true);
+        let mask = vec![0u8; h * w];
+        for (src_bg, dst_bg, dst_cells) in
+            [(&ZERO_BG[..1], c_out, h * w), (&ZERO_BG[..], c_out - 1, h * w), (&ZERO_BG[..], c_out, h * w - 1)]
+        {
+            let (mut out, mut m, mut bg) = (vec![f32::NAN; c_out * h * w], vec![0u8; dst_cells], vec![0f32; dst_bg]);
+            let mut dst = Map { x: &mut out, mask: &mut m, bg: &mut bg };
+            let src = View { x: &x, mask: &mask, bg: src_bg };
+            conv(src, s, &layer, &mut dst, false, true, Exec { fork: None, sparse: true });
+            assert_eq!(out, dense);
+            assert!(m.iter().all(|&v| v == 1));
+        }
+        // A mask shorter than its map reads as active past its end.
+        let mut d = vec![0u8; h * w];
+        assert_eq!(dilate(&mask[..h * w - 1], s, false, &mut d, false), 4);
     }
 }
