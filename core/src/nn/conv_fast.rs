@@ -18,8 +18,8 @@ use crate::num::Elem;
 pub const CO: usize = 16;
 /// Output columns per tile.
 pub const XC: usize = 4;
-/// Input channels whose weights are staged at a time (on the stack: `CH · 9 · CO · 4` = 18 KiB).
-pub const CH: usize = 32;
+/// Input channels whose weights are staged at a time (on the stack: `CH · 9 · CO · 4` = 36 KiB; 32 channels ran 3–10 % slower).
+pub const CH: usize = 64;
 
 /// Eight lanes: one SIMD register.
 type V = [f32; 8];
