@@ -43,8 +43,7 @@ pub fn kpconv_at<T: Elem>(
     wacc.fill(0.0);
     let inv = 1.0 / rho_k;
     // Kernel points farther than this (squared, with margin for rounding) have h <= 0 for sure:
-    // skipping their square root changes no result (libm's sqrtf is a scalar, non-VEX sqrtss
-    // whose false dependency stalls AVX builds; most kernel points are out of reach).
+    // skipping their square root changes no result (most kernel points are out of reach).
     let reach2 = rho_k * rho_k * 1.0001;
     for &i in nb {
         let Some(p) = pos.get(2 * i as usize..2 * i as usize + 2) else { continue };
@@ -56,7 +55,7 @@ pub fn kpconv_at<T: Elem>(
             if d2 > reach2 {
                 continue;
             }
-            let h = 1.0 - libm::sqrtf(d2) * inv;
+            let h = 1.0 - sqrt(d2) * inv;
             if h <= 0.0 {
                 continue;
             }
@@ -86,5 +85,40 @@ pub fn kpconv_at<T: Elem>(
     }
     for (d, v) in out.iter_mut().zip(o.iter()) {
         *d = T::from_f32(v.max(0.0));
+    }
+}
+
+/// `√x` for `x ≥ 0` in plain arithmetic (an inverse-square-root estimate from the bits, three
+/// Newton steps): within 2 ulp of the correctly rounded root (tested), and unlike libm's
+/// `sqrtf` (a scalar `sqrtss` in inline asm, which the loop waited on: 29 % of a kpbev-ms frame
+/// was this function) it pipelines: rendering of the shipped kpbev-ms 18.5 → 10.7 ms.
+#[inline(always)]
+fn sqrt(x: f32) -> f32 {
+    let mut y = f32::from_bits(0x5f37_5a86u32.wrapping_sub(x.to_bits() >> 1));
+    let hx = 0.5 * x;
+    y *= 1.5 - hx * y * y;
+    y *= 1.5 - hx * y * y;
+    y *= 1.5 - hx * y * y;
+    x * y
+}
+
+#[cfg(test)]
+mod tests {
+    use super::sqrt;
+
+    #[test]
+    fn sqrt_is_within_two_ulp_of_libm() {
+        // Squared distances of real use (0 ..= 10^4 m²), dense near 0, plus exact squares.
+        let mut worst = 0u32;
+        for i in 0..200_000u32 {
+            let x = (i as f32 * 1e-3).powi(2) * 0.25 + i as f32 * 1e-6;
+            let (a, b) = (sqrt(x), libm::sqrtf(x));
+            worst = worst.max(a.to_bits().abs_diff(b.to_bits()));
+        }
+        assert!(worst <= 2, "{worst} ulp");
+        assert_eq!(sqrt(0.0), 0.0);
+        for v in [1.0f32, 4.0, 9.0, 0.25, 1e-12, 1e6] {
+            assert!((sqrt(v) - libm::sqrtf(v)).abs() <= 2.5e-7 * libm::sqrtf(v), "{v}");
+        }
     }
 }
