@@ -24,6 +24,7 @@ use kpbev_core::nn::head::{heads, HeadBuffers};
 use kpbev_core::nn::sparse::{mark_nonzero, Exec, Map, View, ZERO_BG};
 use kpbev_core::point::kpconv::Rows;
 use kpbev_core::point::preprocess::{preprocess, PreBuffers};
+use kpbev_core::point::scratch::Scratch;
 use kpbev_core::post::decode::{decode, DecodeBuffers};
 use kpbev_core::render::kpbev::{render_kpbev, KpbevBuffers, KpbevLayers};
 use kpbev_core::render::pillars::render_pillars;
@@ -322,12 +323,14 @@ fn stage_by_stage(r: &mut Report, cfg: &Config, model: &[u8], g: &HashMap<&str, 
                 let buf = KpbevBuffers {
                     point_feat: &mut point_feat,
                     anchor_feat: &mut anchor_feat,
-                    input: &mut input,
-                    out: &mut out,
-                    cand: &mut cand,
-                    nb: &mut nb,
-                    acc: &mut acc,
-                    kp_out: &mut kp_out,
+                    scratch: Scratch {
+                        input: &mut input,
+                        out: &mut out,
+                        cand: &mut cand,
+                        nb: &mut nb,
+                        acc: &mut acc,
+                        kp_out: &mut kp_out,
+                    },
                 };
                 render_kpbev(&cfg.grid, i, rho_k, &pos, rows, &anchors, &pa, &index, &layers, buf, None);
             }

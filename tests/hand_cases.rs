@@ -11,6 +11,7 @@ use kpbev_core::model::config::Grid;
 use kpbev_core::model::weights::Packed;
 use kpbev_core::nn::conv::{conv2d, ConvShape};
 use kpbev_core::point::kpconv::{kpconv_at, Rows};
+use kpbev_core::point::scratch::Scratch;
 use kpbev_core::post::decode::{decode, DecodeBuffers};
 use kpbev_core::post::iou::{rotated_iou, BevBox};
 use kpbev_core::post::nms::{nms, Candidate};
@@ -164,12 +165,14 @@ fn hand_kpbev_renderer() {
     let buf = KpbevBuffers {
         point_feat: &mut point_feat,
         anchor_feat: &mut anchor_feat,
-        input: &mut input,
-        out: &mut out,
-        cand: &mut cand,
-        nb: &mut nb,
-        acc: &mut acc,
-        kp_out: &mut kp_out,
+        scratch: Scratch {
+            input: &mut input,
+            out: &mut out,
+            cand: &mut cand,
+            nb: &mut nb,
+            acc: &mut acc,
+            kp_out: &mut kp_out,
+        },
     };
     render_kpbev(&g, 0, c["rho_k"].as_f64().unwrap() as f32, &pos, f, &anchors, &pa, &idx, &layers, buf, None);
     close(&point_feat, &flat(&c["expected_point_features"]), "kpbev point features");

@@ -27,7 +27,7 @@ use crate::nn::sparse::{Exec, View, ZERO_BG};
 use crate::num::Elem;
 use crate::point::kpconv::Rows;
 use crate::point::preprocess::{preprocess, PreBuffers};
-use crate::point::scratch::Second;
+use crate::point::scratch::{Scratch, Second};
 use crate::post::decode::decode;
 pub use crate::post::decode::Detection;
 use crate::render::kpbev::{render_kpbev, KpbevBuffers, KpbevLayers};
@@ -372,12 +372,14 @@ impl<'a> Detector<'a> {
                         let buf = KpbevBuffers {
                             point_feat: &mut *pp.point_feat,
                             anchor_feat: &mut *pp.anchor_feat,
-                            input: &mut *pp.input,
-                            out: &mut *pp.out,
-                            cand: &mut *pp.cand,
-                            nb: &mut *pp.nb,
-                            acc: &mut *pp.acc,
-                            kp_out: &mut *pp.kp_out,
+                            scratch: Scratch {
+                                input: &mut *pp.input,
+                                out: &mut *pp.out,
+                                cand: &mut *pp.cand,
+                                nb: &mut *pp.nb,
+                                acc: &mut *pp.acc,
+                                kp_out: &mut *pp.kp_out,
+                            },
                         };
                         stats.neighbor_lists_truncated +=
                             render_kpbev(&cfg.grid, i, rho_k, pos, feat, &anchors, pa, &index, &layers, buf, second);

@@ -25,12 +25,8 @@ pub struct KpbevBuffers<'b, T> {
     pub point_feat: &'b mut [T],
     /// `anchors × c` outputs of Linear 2.
     pub anchor_feat: &'b mut [T],
-    pub input: &'b mut [f32],
-    pub out: &'b mut [f32],
-    pub cand: &'b mut [u64],
-    pub nb: &'b mut [u32],
-    pub acc: &'b mut [f32],
-    pub kp_out: &'b mut [T],
+    /// The calling thread's scratch (a second thread brings its own, `Second`).
+    pub scratch: Scratch<'b, T>,
 }
 
 /// Renders one scale into per-anchor features; returns the number of truncated neighbour lists.
@@ -49,8 +45,7 @@ pub fn render_kpbev<T: Elem>(
     buf: KpbevBuffers<'_, T>,
     second: Option<Second<'_, T>>,
 ) -> u32 {
-    let KpbevBuffers { point_feat, anchor_feat, input, out, cand, nb, acc, kp_out } = buf;
-    let mut first = Scratch { input, out, cand, nb, acc, kp_out };
+    let KpbevBuffers { point_feat, anchor_feat, scratch: mut first } = buf;
     let (fork, mut other) = match second {
         Some(s) => (Some(s.fork), Some(s.scratch)),
         None => (None, None),
