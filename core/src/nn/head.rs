@@ -71,18 +71,15 @@ pub fn heads<T: Elem>(
             _ => (x, f, ta),
         };
         let both = n + REG_OUTPUTS;
-        let fits = free.x.len() >= both * plane && (!ex.sparse || (free.bg.len() >= both && free.mask.len() >= plane));
-        if fits {
+        if free.x.len() >= both * plane {
             let layer = wc.conv(c_in, both, 3)?;
             conv(src, shape, &layer, free, false, false, ex);
-            let (c, r) = free.x.split_at(n * plane);
-            if let Some(d) = buf.cls.x.get_mut(first * plane..(first + n) * plane) {
-                d.copy_from_slice(c.get(..n * plane).unwrap_or(&[]));
+            let (c, r) = (free.x.get(..n * plane), free.x.get(n * plane..both * plane));
+            if let (Some(d), Some(v)) = (buf.cls.x.get_mut(first * plane..(first + n) * plane), c) {
+                d.copy_from_slice(v);
             }
-            if let Some(d) = buf.reg.x.get_mut(g * REG_OUTPUTS * plane..(g + 1) * REG_OUTPUTS * plane) {
-                if let Some(v) = r.get(..REG_OUTPUTS * plane) {
-                    d.copy_from_slice(v);
-                }
+            if let (Some(d), Some(v)) = (buf.reg.x.get_mut(g * REG_OUTPUTS * plane..(g + 1) * REG_OUTPUTS * plane), r) {
+                d.copy_from_slice(v);
             }
         } else {
             let cls = wc.conv(c_in, n, 3)?;
