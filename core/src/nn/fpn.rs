@@ -17,8 +17,9 @@ pub struct FpnBuffers<'b> {
     pub up: Map<'b>,
 }
 
-/// `dst [c, 2h, 2w]` = nearest ×2 upsampling of `src [c, h, w]`.
-pub fn upsample2(src: &[f32], c: usize, h: usize, w: usize, dst: &mut [f32]) {
+/// `dst [c, 2h, 2w]` = nearest ×2 upsampling of `src [c, h, w]` (activations, or a map's
+/// one-channel mask).
+pub fn upsample2<T: Copy>(src: &[T], c: usize, h: usize, w: usize, dst: &mut [T]) {
     for ch in 0..c {
         for y in 0..2 * h {
             let Some(srow) = src.get((ch * h + y / 2) * w..(ch * h + y / 2) * w + w) else { return };
@@ -35,21 +36,12 @@ pub fn upsample2(src: &[f32], c: usize, h: usize, w: usize, dst: &mut [f32]) {
 fn upsample_map(src: &Map<'_>, c: usize, h: usize, w: usize, dst: &mut Map<'_>, ex: Exec<'_>) {
     upsample2(src.x, c, h, w, dst.x);
     if ex.sparse {
-        let Some(m) = src.mask.get(..h * w) else { return };
-        for y in 0..2 * h {
-            let (Some(srow), Some(drow)) =
-                (m.get(y / 2 * w..y / 2 * w + w), dst.mask.get_mut(y * 2 * w..y * 2 * w + 2 * w))
-            else {
-                return;
-            };
-            for (pair, v) in drow.chunks_exact_mut(2).zip(srow.iter()) {
-                pair[0] = *v;
-                pair[1] = *v;
-            }
+        if src.mask.len() < h * w || dst.mask.len() < 4 * h * w || src.bg.len() < c || dst.bg.len() < c {
+            dst.mask.fill(1); // short buffers: everything may differ (see `sparse::conv`)
+            return;
         }
-        for (d, v) in dst.bg.iter_mut().zip(src.bg.iter()).take(c) {
-            *d = *v;
-        }
+        upsample2(src.mask, 1, h, w, dst.mask);
+        dst.bg.iter_mut().zip(src.bg.iter()).take(c).for_each(|(d, v)| *d = *v);
     }
 }
 
