@@ -254,7 +254,10 @@ fn stage_by_stage(r: &mut Report, cfg: &Config, model: &[u8], g: &HashMap<&str, 
         );
         let c = pre.channels as usize;
         let (mut ping, mut pong) = (vec![0f32; n * c], vec![0f32; n * c]);
-        let buf = PreBuffers { ping: &mut ping, pong: &mut pong, cand: &mut cand, nb: &mut nb, acc: &mut acc };
+        // Preprocessing needs only the neighbour query and the accumulators of the scratch.
+        let scratch =
+            Scratch { input: &mut [], out: &mut [], cand: &mut cand, nb: &mut nb, acc: &mut acc, kp_out: &mut [] };
+        let buf = PreBuffers { ping: &mut ping, pong: &mut pong, scratch };
         preprocess(&pre, k, &index, &pos, n, &mut feat, cp, &mut wc, buf, None).expect("preprocess");
         r.check("preprocess", &feat, g["points.out"], 1e-4);
     }

@@ -326,9 +326,6 @@ pub struct PointPhase<'b, T> {
     pub idx_fill: &'b mut [u32],
     pub idx_bucket: &'b mut [u32],
     pub idx_order: &'b mut [u32],
-    pub cand: &'b mut [u64],
-    pub nb: &'b mut [u32],
-    pub acc: &'b mut [f32],
     pub ping: &'b mut [T],
     pub pong: &'b mut [T],
     pub tab_keys: &'b mut [u64],
@@ -338,11 +335,9 @@ pub struct PointPhase<'b, T> {
     pub anchor_centroid: &'b mut [f32],
     pub point_feat: &'b mut [T],
     pub anchor_feat: &'b mut [T],
-    pub input: &'b mut [f32],
-    pub out: &'b mut [f32],
-    pub kp_out: &'b mut [T],
-    /// The second half's scratch when the point loops run on two threads.
-    pub second: Scratch<'b, T>,
+    /// The point loops' scratch: the calling thread's, and the second half's when they run on
+    /// two threads.
+    pub scratch: [Scratch<'b, T>; 2],
 }
 
 /// Carves the point-stage buffers from the phase region.
@@ -361,9 +356,6 @@ pub fn carve_points<'b, T: Pod>(c: &mut Carver<'b>, s: &Sizes) -> Result<PointPh
         idx_fill: c.take(n)?,
         idx_bucket: c.take(n)?,
         idx_order: c.take(n)?,
-        cand: c.take(n)?,
-        nb: c.take(s.max_neighbors)?,
-        acc: c.take(s.acc_len)?,
         ping: c.take(mul(n, s.pre_channels)?)?,
         pong: c.take(mul(n, s.pre_channels)?)?,
         tab_keys: c.take(slots)?,
@@ -373,17 +365,19 @@ pub fn carve_points<'b, T: Pod>(c: &mut Carver<'b>, s: &Sizes) -> Result<PointPh
         anchor_centroid: c.take(mul(2, a0)?)?,
         point_feat: c.take(if s.kpbev { mul(n, rc)? } else { 0 })?,
         anchor_feat: c.take(mul(a0, rc)?)?,
-        input: c.take(add(s.point_channels, 7)?.max(rc))?,
-        out: c.take(rc)?,
-        kp_out: c.take(rc)?,
-        second: Scratch {
-            input: c.take(add(s.point_channels, 7)?.max(rc))?,
-            out: c.take(rc)?,
-            cand: c.take(n)?,
-            nb: c.take(s.max_neighbors)?,
-            acc: c.take(s.acc_len)?,
-            kp_out: c.take(rc)?,
-        },
+        scratch: [scratch(c, s)?, scratch(c, s)?],
+    })
+}
+
+/// One thread's scratch of the point loops.
+fn scratch<'b, T: Pod>(c: &mut Carver<'b>, s: &Sizes) -> Result<Scratch<'b, T>, Error> {
+    Ok(Scratch {
+        input: c.take(add(s.point_channels, 7)?.max(s.render_channels))?,
+        out: c.take(s.render_channels)?,
+        cand: c.take(s.points)?,
+        nb: c.take(s.max_neighbors)?,
+        acc: c.take(s.acc_len)?,
+        kp_out: c.take(s.render_channels)?,
     })
 }
 

@@ -27,7 +27,7 @@ use crate::nn::sparse::{Exec, View, ZERO_BG};
 use crate::num::Elem;
 use crate::point::kpconv::Rows;
 use crate::point::preprocess::{preprocess, PreBuffers};
-use crate::point::scratch::{Scratch, Second};
+use crate::point::scratch::Second;
 use crate::post::decode::decode;
 pub use crate::post::decode::Detection;
 use crate::render::kpbev::{render_kpbev, KpbevBuffers, KpbevLayers};
@@ -310,14 +310,9 @@ impl<'a> Detector<'a> {
                     [cfg.grid.x_min, cfg.grid.y_min],
                     pre.rho,
                 );
-                let buf = PreBuffers {
-                    ping: &mut *pp.ping,
-                    pong: &mut *pp.pong,
-                    cand: &mut *pp.cand,
-                    nb: &mut *pp.nb,
-                    acc: &mut *pp.acc,
-                };
-                let second = self.fork.map(|fork| Second { fork, scratch: pp.second.reborrow() });
+                let [first, other] = &mut pp.scratch;
+                let buf = PreBuffers { ping: &mut *pp.ping, pong: &mut *pp.pong, scratch: first.reborrow() };
+                let second = self.fork.map(|fork| Second { fork, scratch: other.reborrow() });
                 stats.neighbor_lists_truncated +=
                     preprocess(&pre, cfg.kernel_points as usize, &index, pos, n, pp.feat, cp, &mut wc, buf, second)?;
             }
@@ -345,7 +340,8 @@ impl<'a> Detector<'a> {
                 match cfg.renderer {
                     Renderer::PointPillars => {
                         let layer = wc.linear(cp + 4, rc)?;
-                        render_pillars(&cfg.grid, i, pos, feat, &anchors, pa, &layer, pp.input, pp.out, pp.anchor_feat);
+                        let s = &mut pp.scratch[0];
+                        render_pillars(&cfg.grid, i, pos, feat, &anchors, pa, &layer, s.input, s.out, pp.anchor_feat);
                     }
                     Renderer::Kpbev => {
                         let layers = KpbevLayers {
@@ -368,18 +364,12 @@ impl<'a> Detector<'a> {
                             [cfg.grid.x_min, cfg.grid.y_min],
                             rho,
                         );
-                        let second = self.fork.map(|fork| Second { fork, scratch: pp.second.reborrow() });
+                        let [first, other] = &mut pp.scratch;
+                        let second = self.fork.map(|fork| Second { fork, scratch: other.reborrow() });
                         let buf = KpbevBuffers {
                             point_feat: &mut *pp.point_feat,
                             anchor_feat: &mut *pp.anchor_feat,
-                            scratch: Scratch {
-                                input: &mut *pp.input,
-                                out: &mut *pp.out,
-                                cand: &mut *pp.cand,
-                                nb: &mut *pp.nb,
-                                acc: &mut *pp.acc,
-                                kp_out: &mut *pp.kp_out,
-                            },
+                            scratch: first.reborrow(),
                         };
                         stats.neighbor_lists_truncated +=
                             render_kpbev(&cfg.grid, i, rho_k, pos, feat, &anchors, pa, &index, &layers, buf, second);

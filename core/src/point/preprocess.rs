@@ -11,13 +11,12 @@ use crate::par::split_rows;
 use crate::point::kpconv::{kpconv_at, Rows};
 use crate::point::scratch::{Scratch, Second};
 
-/// Scratch of the preprocessing.
+/// Scratch of the preprocessing: the layers' ping-pong outputs and the calling thread's
+/// point-loop scratch (its neighbour query and KPConv accumulators).
 pub struct PreBuffers<'b, T> {
     pub ping: &'b mut [T],
     pub pong: &'b mut [T],
-    pub cand: &'b mut [u64],
-    pub nb: &'b mut [u32],
-    pub acc: &'b mut [f32],
+    pub scratch: Scratch<'b, T>,
 }
 
 /// Runs the layers over `n` points; `feat` has `stride` columns, the raw features in the
@@ -38,8 +37,7 @@ pub fn preprocess<T: Elem>(
     second: Option<Second<'_, T>>,
 ) -> Result<u32, Error> {
     let c = p.channels as usize;
-    let PreBuffers { ping, pong, cand, nb, acc } = buf;
-    let mut first = Scratch { input: &mut [], out: &mut [], cand, nb, acc, kp_out: &mut [] };
+    let PreBuffers { ping, pong, scratch: mut first } = buf;
     let (fork, mut other) = match second {
         Some(s) => (Some(s.fork), Some(s.scratch)),
         None => (None, None),
