@@ -148,6 +148,9 @@ fn formula(cfg: &kpbev_core::Config, caps: &Capacities, f16: bool) -> usize {
     .sum::<usize>();
     let hs = cfg.head_stride_log2 as usize;
     let hp = plane(hs);
+    // The largest group's classes + 6: a tower buffer also holds its fused cls + reg output.
+    let ho = cfg.groups().iter().map(|g| g.num_classes as usize + 6).max().unwrap();
+    let tower = (cfg.head_channels as usize).max(ho) * hp;
     // Every map: values, a byte per cell (its mask) and `mc` background floats.
     let mc = (0..4)
         .map(|st| (cfg.stage_out(st) + rc).max(cfg.stage_widths[st] as usize))
@@ -155,6 +158,7 @@ fn formula(cfg: &kpbev_core::Config, caps: &Capacities, f16: bool) -> usize {
             cfg.stem_channels as usize,
             cfg.fpn_channels as usize,
             cfg.head_channels as usize,
+            ho,
             cfg.num_classes as usize,
             cfg.num_groups as usize * 6,
         ])
@@ -163,8 +167,8 @@ fn formula(cfg: &kpbev_core::Config, caps: &Capacities, f16: bool) -> usize {
     let mut cnn = vec![
         (cfg.num_classes as usize * hp, hp),
         (cfg.num_groups as usize * 6 * hp, hp),
-        (cfg.head_channels as usize * hp, hp),
-        (cfg.head_channels as usize * hp, hp),
+        (tower, hp),
+        (tower, hp),
         (cfg.stem_channels as usize * plane(0), plane(0)),
         (cfg.stem_channels as usize * plane(0), plane(0)),
     ];

@@ -158,7 +158,9 @@ impl Sizes {
             up_len = up_len.max(*l);
         }
         let hp = plane(cfg.head_stride_log2 as usize)?;
-        let tower_len = mul(cfg.head_channels as usize, hp)?;
+        // A tower buffer also takes a group's fused classification + regression conv.
+        let head_out = cfg.groups().iter().map(|g| g.num_classes as usize + REG_OUTPUTS).max().unwrap_or(0);
+        let tower_len = mul((cfg.head_channels as usize).max(head_out), hp)?;
         let cls_len = mul(cfg.num_classes as usize, hp)?;
         let reg_len = mul(cfg.num_groups as usize * REG_OUTPUTS, hp)?;
         let widest = (0..STAGES).map(|s| (cfg.stage_out(s) + rc).max(cfg.stage_widths[s] as usize)).max();
@@ -167,6 +169,7 @@ impl Sizes {
             cfg.stem_channels as usize,
             f,
             cfg.head_channels as usize,
+            head_out,
             cfg.num_classes as usize,
             cfg.num_groups as usize * REG_OUTPUTS,
         ]

@@ -12,21 +12,13 @@ use crate::num::Elem;
 
 /// Head maps: tower ping-pong, and the head maps every backend writes.
 pub struct HeadBuffers<'b> {
+    /// Each `[max(head_channels, n + 6), Hh·Wh]` for the largest group's `n` classes: the free
+    /// one also takes a group's fused classification + regression output.
     pub tower: [Map<'b>; 2],
     /// `[num_classes, Hh·Wh]` classification logits, classes in id order.
     pub cls: Map<'b>,
     /// `[num_groups · 6, Hh·Wh]` raw (standardised) regression outputs.
     pub reg: Map<'b>,
-}
-
-/// Channels `c0 .. c0 + n` of `m` (`plane` cells each) as a map of their own; the mask is
-/// shared (each group's convs mark it before they use it).
-fn channels<'m>(m: &'m mut Map<'_>, c0: usize, n: usize, plane: usize) -> Option<Map<'m>> {
-    Some(Map {
-        x: m.x.get_mut(c0 * plane..(c0 + n) * plane)?,
-        mask: &mut *m.mask,
-        bg: m.bg.get_mut(c0..).unwrap_or(&mut []),
-    })
 }
 
 /// Runs every head on the FPN output `x` (`[fpn_channels, Hh·Wh]`).
@@ -71,25 +63,14 @@ pub fn heads<T: Elem>(
             _ => (x, f, ta),
         };
         let both = n + REG_OUTPUTS;
-        if free.x.len() >= both * plane {
-            let layer = wc.conv(c_in, both, 3)?;
-            conv(src, shape, &layer, free, false, false, ex);
-            let (c, r) = (free.x.get(..n * plane), free.x.get(n * plane..both * plane));
-            if let (Some(d), Some(v)) = (buf.cls.x.get_mut(first * plane..(first + n) * plane), c) {
-                d.copy_from_slice(v);
-            }
-            if let (Some(d), Some(v)) = (buf.reg.x.get_mut(g * REG_OUTPUTS * plane..(g + 1) * REG_OUTPUTS * plane), r) {
-                d.copy_from_slice(v);
-            }
-        } else {
-            let cls = wc.conv(c_in, n, 3)?;
-            if let Some(mut dst) = channels(&mut buf.cls, first, n, plane) {
-                conv(src, shape, &cls, &mut dst, false, false, ex);
-            }
-            let reg = wc.conv(c_in, REG_OUTPUTS, 3)?;
-            if let Some(mut dst) = channels(&mut buf.reg, g * REG_OUTPUTS, REG_OUTPUTS, plane) {
-                conv(src, shape, &reg, &mut dst, false, false, ex);
-            }
+        let layer = wc.conv(c_in, both, 3)?;
+        conv(src, shape, &layer, free, false, false, ex);
+        let (c, r) = (free.x.get(..n * plane), free.x.get(n * plane..both * plane));
+        if let (Some(d), Some(v)) = (buf.cls.x.get_mut(first * plane..(first + n) * plane), c) {
+            d.copy_from_slice(v);
+        }
+        if let (Some(d), Some(v)) = (buf.reg.x.get_mut(g * REG_OUTPUTS * plane..(g + 1) * REG_OUTPUTS * plane), r) {
+            d.copy_from_slice(v);
         }
     }
     Ok(())
