@@ -4,7 +4,7 @@
 //! input channel: the tile's 16 weights (two vector loads from the staged weights), each of the
 //! 4 inputs broadcast once (and shared by the taps of a row), 8 multiply-adds of 8 lanes (AVX2
 //! under `-C target-cpu=native` / `x86-64-v3`: fixed-size arrays the compiler vectorises). Six
-//! columns (twelve accumulators) spilled to the stack and ran slower (measured). Stride 2 costs what stride 1 does:
+//! columns (twelve accumulators) spilled to the stack and ran slower. Stride 2 costs what stride 1 does:
 //! inputs are broadcast, never shuffled. Interior tiles read the input rows in place; edge tiles
 //! copy a zero-padded window. Per output element the sum runs bias, then input channels, rows,
 //! columns, as `conv2d_reference`, so the two agree to rounding (tested).
@@ -18,7 +18,7 @@ use crate::num::Elem;
 pub const CO: usize = 16;
 /// Output columns per tile.
 pub const XC: usize = 4;
-/// Input channels whose weights are staged at a time (on the stack: `CH · 9 · CO · 4` = 36 KiB; 32 channels ran 3–10 % slower).
+/// Input channels whose weights are staged at a time (on the stack: `CH · 9 · CO · 4` = 36 KiB; 32 ran slower in `benches/conv.rs`).
 pub const CH: usize = 64;
 
 /// Eight lanes: one SIMD register.
