@@ -63,59 +63,53 @@ pub struct Options {
     pub dense: bool,
 }
 
-/// The frames a benchmark runs.
-pub enum Input {
-    /// Astyx frames (dataset root, frame ids): one radar, one sweep.
-    Astyx(std::path::PathBuf, std::ops::Range<u32>),
-    /// nuScenes radar files as 5 radars × 5 sweeps.
-    Rig(Vec<RigFrame>),
+/// The frames a benchmark runs, read once, and the capacities they need.
+pub struct Input {
+    /// Per frame its sweeps in push order and the detection time.
+    pub frames: Vec<RigFrame>,
+    pub caps: Capacities,
 }
 
 impl Input {
-    /// The frames as pushed: per frame its sweeps and the detection time.
-    pub fn frames(&self) -> Result<Vec<RigFrame>, String> {
-        match self {
-            Input::Rig(f) => Ok(f.clone()),
-            Input::Astyx(root, ids) => ids
-                .clone()
-                .map(|id| {
-                    let pts = astyx::read_points(root, id).map_err(|e| e.to_string())?;
-                    let points = pts.iter().map(|p| [p.x, p.y, p.v_r, p.rcs]).collect();
-                    let id = Pose::IDENTITY;
-                    let sweep = rig::RigSweep {
-                        sensor: 0,
-                        timestamp_us: 0,
-                        translation: id.translation,
-                        rotation: id.rotation,
-                        points,
-                    };
-                    Ok(RigFrame { timestamp_us: 0, sweeps: vec![sweep] })
-                })
-                .collect(),
-        }
+    /// Astyx frames `ids` of `root`: one radar, one sweep each.
+    pub fn astyx(root: &std::path::Path, ids: std::ops::Range<u32>) -> Result<Input, String> {
+        let frames = ids
+            .map(|id| {
+                let pts = astyx::read_points(root, id).map_err(|e| e.to_string())?;
+                let id = Pose::IDENTITY;
+                let sweep = rig::RigSweep {
+                    sensor: 0,
+                    timestamp_us: 0,
+                    translation: id.translation,
+                    rotation: id.rotation,
+                    points: pts.iter().map(|p| [p.x, p.y, p.v_r, p.rcs]).collect(),
+                };
+                Ok(RigFrame { timestamp_us: 0, sweeps: vec![sweep] })
+            })
+            .collect::<Result<_, String>>()?;
+        let caps =
+            Capacities { max_sensors: 1, sweeps_per_sensor: 1, max_points_per_sweep: 16_384, max_detections: 500 };
+        Ok(Input { frames, caps })
     }
 
-    fn capacities(&self) -> Capacities {
-        match self {
-            Input::Astyx(..) => {
-                Capacities { max_sensors: 1, sweeps_per_sensor: 1, max_points_per_sweep: 16_384, max_detections: 500 }
-            }
-            Input::Rig(_) => Capacities {
-                max_sensors: 5,
-                sweeps_per_sensor: 5,
-                max_points_per_sweep: rig::MAX_POINTS as u32,
-                max_detections: 500,
-            },
-        }
+    /// nuScenes radar files of `dir` as 5 radars × 5 sweeps, frames `ids` (`nuscenes::rig`).
+    pub fn nuscenes_files(dir: &std::path::Path, ids: std::ops::Range<u32>) -> Result<Input, String> {
+        let caps = Capacities {
+            max_sensors: 5,
+            sweeps_per_sensor: 5,
+            max_points_per_sweep: rig::MAX_POINTS as u32,
+            max_detections: 500,
+        };
+        Ok(Input { frames: rig::frames(dir, ids)?, caps })
     }
 }
 
 /// Runs the benchmark and returns the report.
 pub fn bench(model: &[u8], input: &Input, o: Options) -> Result<String, String> {
     let Options { repeat, backend, two_threads, dense } = o;
-    let caps = input.capacities();
+    let caps = input.caps;
     let need = arena_bytes(model, &caps).map_err(|e| e.to_string())?;
-    let pts = input.frames()?;
+    let pts = &input.frames;
     let mut arena = vec![0u8; need];
     let clock = Mono(Instant::now());
     let mut det = Detector::new(model, &caps, &mut arena).map_err(|e| e.to_string())?;
@@ -132,7 +126,7 @@ pub fn bench(model: &[u8], input: &Input, o: Options) -> Result<String, String> 
     };
     match backend {
         Backend::Cpu => {
-            let times = run_frames(&mut det, &pts, repeat, caps.max_detections)?;
+            let times = run_frames(&mut det, pts, repeat, caps.max_detections)?;
             Ok(stage_table(&times, need, threads))
         }
         #[cfg(feature = "gpu")]
@@ -148,7 +142,7 @@ pub fn bench(model: &[u8], input: &Input, o: Options) -> Result<String, String> 
             let ops = g.plan().ops.clone();
             let mut timed = Timed { g: &mut g, log: Vec::new() };
             det.set_backbone(&mut timed);
-            let times = run_frames(&mut det, &pts, repeat, caps.max_detections)?;
+            let times = run_frames(&mut det, pts, repeat, caps.max_detections)?;
             let log = timed.log;
             Ok(format!(
                 "{head}{}{}",

@@ -298,16 +298,16 @@ fn run(cli: Cli) -> Result<(), String> {
         } => {
             let (a, b) = parse_range(&frames)?;
             let input = match nuscenes_files {
-                Some(dir) => kpbev::bench::Input::Rig(kpbev::nuscenes::rig::frames(&dir, a..b)?),
+                Some(dir) => kpbev::bench::Input::nuscenes_files(&dir, a..b)?,
                 None => {
                     let root =
                         root.or_else(astyx::default_root).ok_or("the Astyx dataset is absent: pass --astyx DIR")?;
-                    kpbev::bench::Input::Astyx(root, a..b)
+                    kpbev::bench::Input::astyx(&root, a..b)?
                 }
             };
             if let Some(path) = sweeps_json {
-                let json = serde_json::to_string(&serde_json::json!({ "frames": input.frames()? }))
-                    .map_err(|e| e.to_string())?;
+                let json =
+                    serde_json::to_string(&serde_json::json!({ "frames": input.frames })).map_err(|e| e.to_string())?;
                 std::fs::write(&path, json).map_err(|e| format!("{}: {e}", path.display()))?;
             }
             let bytes = std::fs::read(&model).map_err(|e| format!("{}: {e}", model.display()))?;
