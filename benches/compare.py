@@ -119,7 +119,7 @@ def stages(r: dict) -> dict:
             "decode": r.get("decode+nms", 0), "total": r.get("total", 0)}
 
 
-def rig_frames(cfg, path: Path) -> list:
+def rig_frames(path: Path) -> list:
     """The sweeps `kpbev bench --sweeps-json` ran, as reference frames to aggregate."""
     import json
 
@@ -157,7 +157,7 @@ def main() -> None:
         core = core_bench(a.kpbev, a.model, a, dense=False, sweeps_json=sj)
         dense = core_bench(a.kpbev, a.model, a, dense=True)
         if a.nuscenes_files:
-            frames = rig_frames(cfg, sj)
+            frames = rig_frames(sj)
             make = lambda f: aggregate(cfg, f[0], f[1])  # noqa: E731
         else:
             root = astyx.default_root()
