@@ -2,7 +2,8 @@
 //! backbones): the reference kernel, the register-tiled one and the fast one (what `conv2d`
 //! dispatches to), and the fast one split over two threads (`conv2d_par` with
 //! `kpbev::threads::TwoThreads`), with GFLOP/s printed per shape and as a fraction of this
-//! machine's measured FMA peak (`kpbev::peak`, same build, same thread count). Run:
+//! machine's measured FMA peak (`kpbev::peak`, same build, same thread count): the median of 21
+//! timed runs after 3 warm-up runs. Run:
 //! `RUSTFLAGS="-C target-cpu=native" cargo bench --bench conv`.
 
 use std::hint::black_box;
@@ -26,6 +27,7 @@ fn bench(c: &mut Criterion) {
         ("down 96->48 96x96 3x3 s2", 96, 48, 96, 96, 3, 2),
         ("lateral 96->64 24x24 1x1", 96, 64, 24, 24, 1, 1),
     ];
+    let two = kpbev::threads::TwoThreads::new().expect("two worker threads");
     let mut g = c.benchmark_group("conv");
     g.sample_size(10);
     for (name, c_in, c_out, h, w, k, stride) in shapes {
@@ -45,18 +47,21 @@ fn bench(c: &mut Criterion) {
                 "reference" => conv2d_reference(black_box(&x), s, &layer, out, false, true),
                 "tiled" => conv2d_tiled(black_box(&x), s, &layer, out, false, true, None),
                 "dispatch" => conv2d(black_box(&x), s, &layer, out, false, true),
-                _ => conv2d_par(black_box(&x), s, &layer, out, false, true, Some(&kpbev::threads::TwoThreads), None),
+                _ => conv2d_par(black_box(&x), s, &layer, out, false, true, Some(&two), None),
             };
             // Warm up (caches, and the two-thread pool's workers), then time.
             for _ in 0..3 {
                 run(&mut out);
             }
-            let t = Instant::now();
-            let reps = 10;
-            for _ in 0..reps {
-                run(&mut out);
-            }
-            let secs = t.elapsed().as_secs_f64() / reps as f64;
+            let mut times: Vec<f64> = (0..21)
+                .map(|_| {
+                    let t = Instant::now();
+                    run(&mut out);
+                    t.elapsed().as_secs_f64()
+                })
+                .collect();
+            times.sort_by(f64::total_cmp);
+            let secs = times[times.len() / 2];
             let gf = flops / secs / 1e9;
             let pk = if kernel == "two threads" { peak2 } else { peak };
             eprintln!("{name} [{kernel}]: {:.2} ms, {gf:.2} GFLOP/s, {:.0} % of peak", secs * 1e3, 100.0 * gf / pk);

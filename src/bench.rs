@@ -112,10 +112,11 @@ pub fn bench(model: &[u8], input: &Input, o: Options) -> Result<String, String> 
     let pts = &input.frames;
     let mut arena = vec![0u8; need];
     let clock = Mono(Instant::now());
+    let two = if two_threads { Some(crate::threads::TwoThreads::new()?) } else { None };
     let mut det = Detector::new(model, &caps, &mut arena).map_err(|e| e.to_string())?;
     det.set_clock(&clock);
-    if two_threads {
-        det.set_fork(&crate::threads::TwoThreads);
+    if let Some(t) = &two {
+        det.set_fork(t);
     }
     det.set_dense(dense);
     let threads = match (two_threads, dense) {

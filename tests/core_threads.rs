@@ -9,10 +9,12 @@ use kpbev_core::Pose;
 fn two_threads_give_the_same_bits() {
     let Some(frames) = astyx_frames(210..212) else { return };
     let caps = caps(1);
+    // The detectors borrow their arenas for the whole test, so the fork lives as long.
+    let fork: &'static _ = Box::leak(Box::new(kpbev::threads::TwoThreads::new().unwrap()));
     for (p, m) in reduced_models() {
         let mut one = detector(m, &caps);
         let mut two = detector(m, &caps);
-        two.set_fork(&kpbev::threads::TwoThreads);
+        two.set_fork(fork);
         let (mut o1, mut o2) = (out_buf(&caps), out_buf(&caps));
         for pts in &frames {
             let mut n = [0usize; 2];

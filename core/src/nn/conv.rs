@@ -6,6 +6,7 @@
 //! background tiles (`sparse.rs`).
 
 use crate::model::weights::Packed;
+use crate::nn::conv_fast;
 use crate::nn::sparse::Skip;
 use crate::num::Elem;
 
@@ -25,9 +26,11 @@ pub struct ConvShape {
     pub stride: usize,
 }
 
-/// [`conv2d`], split over the host's [`Fork`] when given and the conv is big enough: the
-/// output channels in two halves (the first a multiple of the fast kernel's block), each half
-/// the same kernel and order as unsplit, so the result is the same bits.
+/// [`conv2d`], split over the host's [`Fork`] when given and the conv is big enough. The fast
+/// kernel's blocks of [`CO`] output channels go half to each thread; an odd block left over is
+/// split by output rows, at the row that halves its active cells (all cells when dense). Other
+/// kernels split the output channels at a block. Each element is computed by the same kernel
+/// in the same order as unsplit, so the result is the same bits.
 #[allow(clippy::too_many_arguments)]
 pub fn conv2d_par<I: Elem, T: Elem>(
     x: &[I],
@@ -40,29 +43,125 @@ pub fn conv2d_par<I: Elem, T: Elem>(
     skip: Option<Skip<'_>>,
 ) {
     let (oh, ow) = (out_size(s.h, s.k, s.stride), out_size(s.w, s.k, s.stride));
-    let per_out = layer.c_in * s.k * s.k;
-    let macs = layer.c_out * per_out * oh * ow;
-    let block = crate::nn::conv_fast::CO;
-    let half = (layer.c_out / 2).div_ceil(block) * block;
-    let split = match fork {
-        Some(f) if macs >= crate::par::MIN_SPLIT_MACS && half > 0 && half < layer.c_out => {
-            match (layer.w.split_at_checked(half * per_out), layer.bias.split_at_checked(half)) {
-                (Some(w), Some(b)) => out.split_at_mut_checked(half * oh * ow).map(|o| (f, w, b, o)),
-                _ => None,
-            }
+    let macs = layer.c_out * layer.c_in * s.k * s.k * oh * ow;
+    let fork = fork.filter(|_| macs >= crate::par::MIN_SPLIT_MACS);
+    let done = match (fork, I::as_f32(x)) {
+        (Some(f), Some(xf)) if conv_fast::supports(s.k, s.stride) => {
+            split_fast(xf, s, layer, out, accumulate, relu, f, skip)
         }
-        _ => None,
+        (Some(f), _) => split_channels(x, s, layer, out, accumulate, relu, f, skip),
+        _ => false,
     };
-    let Some((f, (wa, wb), (ba, bb), (oa, ob))) = split else {
+    if !done {
         conv2d_skip(x, s, layer, out, accumulate, relu, skip);
-        return;
+    }
+}
+
+/// Output channels `r` of a `kk`-tap `layer` (weights and biases), or `None` past its end.
+fn channels<'w, T: Elem>(layer: &Packed<'w, T>, kk: usize, r: core::ops::Range<usize>) -> Option<Packed<'w, T>> {
+    let per_out = layer.c_in * kk;
+    Some(Packed {
+        w: layer.w.get(r.start * per_out..r.end * per_out)?,
+        bias: layer.bias.get(r.clone())?,
+        kernel_points: &[],
+        c_in: layer.c_in,
+        c_out: r.len(),
+    })
+}
+
+/// The row where the active cells of `skip`'s mask (all cells without one) reach half.
+fn balance_row(oh: usize, ow: usize, skip: Option<Skip<'_>>) -> usize {
+    let Some(k) = skip else { return oh / 2 };
+    let row = |y: usize| k.mask.get(y * ow..y * ow + ow).map_or(ow, |m| m.iter().filter(|&&v| v != 0).count());
+    let total: usize = (0..oh).map(row).sum();
+    let mut seen = 0;
+    for y in 0..oh {
+        seen += row(y);
+        if 2 * seen >= total {
+            return y + 1;
+        }
+    }
+    oh / 2
+}
+
+/// The fast kernel on two threads (see [`conv2d_par`]); `false` (nothing written) if the
+/// layer's buffers are too short to split.
+#[allow(clippy::too_many_arguments)]
+fn split_fast<T: Elem>(
+    x: &[f32],
+    s: ConvShape,
+    layer: &Packed<'_, T>,
+    out: &mut [f32],
+    accumulate: bool,
+    relu: bool,
+    f: &dyn crate::par::Fork,
+    skip: Option<Skip<'_>>,
+) -> bool {
+    use conv_fast::{conv2d_fast_rows, Band, Flat, CO};
+    let (oh, ow) = (out_size(s.h, s.k, s.stride), out_size(s.w, s.k, s.stride));
+    let (plane, c_out, kk) = (oh * ow, layer.c_out, s.k * s.k);
+    if out.len() < c_out * plane {
+        return false;
+    }
+    // Whole blocks for each thread: a = 0 .. pair, b = pair .. 2·pair; rows split the rest.
+    let pair = c_out.div_ceil(CO) / 2 * CO;
+    let (b_end, shared) = ((2 * pair).min(c_out), c_out.saturating_sub(2 * pair));
+    let (Some(la), Some(lb), Some(ls)) =
+        (channels(layer, kk, 0..pair), channels(layer, kk, pair..b_end), channels(layer, kk, b_end..c_out))
+    else {
+        return false;
     };
-    let la = Packed { w: wa, bias: ba, kernel_points: &[], c_in: layer.c_in, c_out: half };
-    let lb = Packed { w: wb, bias: bb, kernel_points: &[], c_in: layer.c_in, c_out: layer.c_out - half };
+    let Some((oa, rest)) = out.split_at_mut_checked(pair * plane) else { return false };
+    let Some((ob, os)) = rest.split_at_mut_checked((b_end - pair) * plane) else { return false };
+    let m = if shared > 0 { balance_row(oh, ow, skip) } else { oh };
+    let (mut top, mut bottom): ([&mut [f32]; CO], [&mut [f32]; CO]) = Default::default();
+    for ((t, b), p) in top.iter_mut().zip(bottom.iter_mut()).zip(os.chunks_mut(plane)) {
+        (*t, *b) = p.split_at_mut((m * ow).min(p.len()));
+    }
+    let (top, bottom) = (top.get_mut(..shared).unwrap_or_default(), bottom.get_mut(..shared).unwrap_or_default());
+    let (sb, ss) = (skip.map(|k| k.from_channel(pair)), skip.map(|k| k.from_channel(b_end)));
+    let all = 0..usize::MAX;
+    f.join(
+        &mut || {
+            conv2d_fast_rows(x, s, &la, &mut Flat { out: oa, plane }, all.clone(), accumulate, relu, skip);
+            conv2d_fast_rows(x, s, &ls, &mut Band { rows: top, start: 0 }, 0..m, accumulate, relu, ss);
+        },
+        &mut || {
+            conv2d_fast_rows(x, s, &lb, &mut Flat { out: ob, plane }, all.clone(), accumulate, relu, sb);
+            conv2d_fast_rows(x, s, &ls, &mut Band { rows: bottom, start: m * ow }, m..oh, accumulate, relu, ss);
+        },
+    );
+    true
+}
+
+/// Any kernel on two threads, the output channels split at a block; `false` (nothing
+/// written) if there is only one block or the buffers are too short.
+#[allow(clippy::too_many_arguments)]
+fn split_channels<I: Elem, T: Elem>(
+    x: &[I],
+    s: ConvShape,
+    layer: &Packed<'_, T>,
+    out: &mut [f32],
+    accumulate: bool,
+    relu: bool,
+    f: &dyn crate::par::Fork,
+    skip: Option<Skip<'_>>,
+) -> bool {
+    let plane = out_size(s.h, s.k, s.stride) * out_size(s.w, s.k, s.stride);
+    let half = (layer.c_out / 2).div_ceil(conv_fast::CO) * conv_fast::CO;
+    if half == 0 || half >= layer.c_out {
+        return false;
+    }
+    let kk = s.k * s.k;
+    let (Some(la), Some(lb)) = (channels(layer, kk, 0..half), channels(layer, kk, half..layer.c_out)) else {
+        return false;
+    };
+    let Some((oa, ob)) = out.split_at_mut_checked(half * plane) else { return false };
     let sb = skip.map(|k| k.from_channel(half));
     f.join(&mut || conv2d_skip(x, s, &la, oa, accumulate, relu, skip), &mut || {
         conv2d_skip(x, s, &lb, ob, accumulate, relu, sb)
     });
+    true
 }
 
 /// `out (+)= conv(x)` then optional ReLU. `x` is `[c_in, h, w]`, `out` `[c_out, oh, ow]`.
@@ -91,7 +190,7 @@ pub fn conv2d_skip<I: Elem, T: Elem>(
 ) {
     if s.stride <= 2 {
         if let Some(xf) = I::as_f32(x) {
-            if crate::nn::conv_fast::conv2d_fast(xf, s, layer, out, accumulate, relu, skip) {
+            if conv_fast::conv2d_fast(xf, s, layer, out, accumulate, relu, skip) {
                 return;
             }
         }
@@ -249,5 +348,75 @@ mod tests {
                 assert!((acc[i] - (old[i] + want[i]).max(0.0)).abs() < 1e-5);
             }
         }
+    }
+
+    /// Runs the two halves one after the other, `b` first (any order must give the same bits).
+    struct Serial;
+    impl crate::par::Fork for Serial {
+        fn join(&self, a: &mut (dyn FnMut() + Send), b: &mut (dyn FnMut() + Send)) {
+            b();
+            a();
+        }
+    }
+
+    /// Split over a fork, every conv shape writes every output cell exactly as unsplit: whole
+    /// blocks per thread, an odd block split by rows (at the middle dense, at the half of the
+    /// active cells sparse), a single block by rows only, the f16-input kernel by channels.
+    #[test]
+    fn split_over_a_fork_is_the_same_bits() {
+        let mut seed = 11u32;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(1664525).wrapping_add(1013904223);
+            (seed >> 8) as f32 / (1u32 << 24) as f32 - 0.5
+        };
+        for &(c_in, c_out, h, w, k, st) in &[
+            (8, 48, 30, 40, 3, 1),
+            (8, 14, 40, 40, 3, 1),
+            (8, 32, 30, 40, 3, 1),
+            (8, 40, 30, 40, 3, 2),
+            (20, 64, 20, 24, 1, 1),
+            (16, 80, 30, 30, 1, 2),
+        ] {
+            let (oh, ow) = (out_size(h, k, st), out_size(w, k, st));
+            let x: Vec<f32> = (0..c_in * h * w).map(|_| rnd()).collect();
+            let x16: Vec<half::f16> = x.iter().map(|&v| half::f16::from_f32(v)).collect();
+            let wt: Vec<f32> = (0..c_out * c_in * k * k).map(|_| rnd()).collect();
+            let b: Vec<f32> = (0..c_out).map(|_| rnd()).collect();
+            let layer = Packed { w: &wt, bias: &b, kernel_points: &[], c_in, c_out };
+            let s = ConvShape { h, w, k, stride: st };
+            assert!(c_out * c_in * k * k * oh * ow >= crate::par::MIN_SPLIT_MACS / 8);
+            // Active cells only in the first rows, so the sparse balance row is not the middle.
+            let mask: Vec<u8> = (0..oh * ow).map(|i| u8::from(i < ow * (oh / 4) && i % 3 == 0)).collect();
+            let bg: Vec<f32> = (0..c_out).map(|_| rnd()).collect();
+            assert!(balance_row(oh, ow, Some(Skip { mask: &mask, bg: &bg })) <= oh / 4);
+            for skip in [None, Some(Skip { mask: &mask, bg: &bg })] {
+                for (accumulate, relu) in [(false, true), (true, false)] {
+                    let old: Vec<f32> = (0..c_out * oh * ow).map(|_| rnd()).collect();
+                    let (mut one, mut two) = (old.clone(), old.clone());
+                    conv2d_skip(&x, s, &layer, &mut one, accumulate, relu, skip);
+                    split_fast(&x, s, &layer, &mut two, accumulate, relu, &Serial, skip);
+                    assert!(one.iter().zip(&two).all(|(a, b)| a.to_bits() == b.to_bits()), "{c_out} {h} {w} {k} {st}");
+                    // Through the dispatcher with a fork, and the f16-input kernel's channel split.
+                    let mut par = old.clone();
+                    conv2d_par(&x, s, &layer, &mut par, accumulate, relu, Some(&Serial), skip);
+                    assert!(one.iter().zip(&par).all(|(a, b)| a.to_bits() == b.to_bits()));
+                    if st == 1 {
+                        let (mut one, mut two) = (old.clone(), old.clone());
+                        conv2d_skip(&x16, s, &layer, &mut one, accumulate, relu, skip);
+                        let split = split_channels(&x16, s, &layer, &mut two, accumulate, relu, &Serial, skip);
+                        // One block (14 channels) is not split by channels.
+                        assert_eq!(split, c_out > conv_fast::CO);
+                        assert!(!split || one.iter().zip(&two).all(|(a, b)| a.to_bits() == b.to_bits()));
+                    }
+                }
+            }
+        }
+        // Nothing to split: one block for the channel split, short buffers for either.
+        let layer = Packed { w: &[0.5f32; 9 * 16], bias: &[0.0; 16], kernel_points: &[], c_in: 1, c_out: 16 };
+        let s = ConvShape { h: 4, w: 4, k: 3, stride: 1 };
+        assert!(!split_channels(&[0.0f32; 16], s, &layer, &mut [0.0; 256], false, false, &Serial, None));
+        let short = Packed { w: &[0.5f32; 9 * 8], bias: &[0.0; 16], kernel_points: &[], c_in: 1, c_out: 16 };
+        assert!(!split_fast(&[0.0f32; 16], s, &short, &mut [0.0; 256], false, false, &Serial, None));
+        assert!(!split_fast(&[0.0f32; 16], s, &layer, &mut [0.0; 100], false, false, &Serial, None));
     }
 }

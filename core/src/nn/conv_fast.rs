@@ -7,7 +7,11 @@
 //! columns (twelve accumulators) spilled to the stack and ran slower. Stride 2 costs what stride 1 does:
 //! inputs are broadcast, never shuffled. Interior tiles read the input rows in place; edge tiles
 //! copy a zero-padded window. Per output element the sum runs bias, then input channels, rows,
-//! columns, as `conv2d_reference`, so the two agree to rounding (tested).
+//! columns, as `conv2d_reference`, so the two agree to rounding (tested). A call may compute a
+//! band of output rows only ([`conv2d_fast_rows`], into a [`Band`]): that is how two threads
+//! share a block of channels, each element still computed by the same code in the same order.
+
+use core::ops::Range;
 
 use crate::model::weights::Packed;
 use crate::nn::conv::{out_size, ConvShape};
@@ -24,6 +28,45 @@ pub const CH: usize = 64;
 /// Eight lanes: one SIMD register.
 type V = [f32; 8];
 
+/// Where a kernel call writes: `cells(c, at, n)` is output channel `c`'s cells `at .. at + n`
+/// (indices into the whole `oh × ow` plane), `None` for cells the call does not own.
+pub trait Dst {
+    fn cells(&mut self, c: usize, at: usize, n: usize) -> Option<&mut [f32]>;
+}
+
+/// The whole output `[c_out, oh, ow]`, `plane` = `oh · ow` cells a channel.
+pub struct Flat<'a> {
+    pub out: &'a mut [f32],
+    pub plane: usize,
+}
+
+impl Dst for Flat<'_> {
+    #[inline]
+    fn cells(&mut self, c: usize, at: usize, n: usize) -> Option<&mut [f32]> {
+        let o = c * self.plane + at;
+        self.out.get_mut(o..o + n)
+    }
+}
+
+/// A band of output rows of each channel: `rows[c]` holds channel `c`'s cells from `start` on.
+pub struct Band<'b, 'a> {
+    pub rows: &'b mut [&'a mut [f32]],
+    pub start: usize,
+}
+
+impl Dst for Band<'_, '_> {
+    #[inline]
+    fn cells(&mut self, c: usize, at: usize, n: usize) -> Option<&mut [f32]> {
+        let o = at.checked_sub(self.start)?;
+        self.rows.get_mut(c)?.get_mut(o..o + n)
+    }
+}
+
+/// Whether [`conv2d_fast`] handles a `k`×`k` conv at `stride`.
+pub fn supports(k: usize, stride: usize) -> bool {
+    matches!((k, stride), (1 | 3, 1 | 2))
+}
+
 /// Conv for `k` = 1 or 3 at stride 1 or 2 (others: `false`, nothing written); see `conv2d`.
 pub fn conv2d_fast<T: Elem>(
     x: &[f32],
@@ -34,14 +77,41 @@ pub fn conv2d_fast<T: Elem>(
     relu: bool,
     skip: Option<Skip<'_>>,
 ) -> bool {
+    let plane = out_size(s.h, s.k, s.stride) * out_size(s.w, s.k, s.stride);
+    conv2d_fast_rows(x, s, layer, &mut Flat { out, plane }, 0..usize::MAX, accumulate, relu, skip)
+}
+
+/// [`conv2d_fast`] for output rows `rows` only (clipped to the map), written through `dst`.
+#[allow(clippy::too_many_arguments)]
+pub fn conv2d_fast_rows<T: Elem, D: Dst>(
+    x: &[f32],
+    s: ConvShape,
+    layer: &Packed<'_, T>,
+    dst: &mut D,
+    rows: Range<usize>,
+    accumulate: bool,
+    relu: bool,
+    skip: Option<Skip<'_>>,
+) -> bool {
+    let a = Args { x, s, accumulate, relu, skip };
     match (s.k, s.stride) {
-        (3, 1) => run::<T, 3, 9, 1, { XC + 2 }>(x, s, layer, out, accumulate, relu, skip),
-        (1, 1) => run::<T, 1, 1, 1, XC>(x, s, layer, out, accumulate, relu, skip),
-        (3, 2) => run::<T, 3, 9, 2, { 2 * XC + 1 }>(x, s, layer, out, accumulate, relu, skip),
-        (1, 2) => run::<T, 1, 1, 2, { 2 * XC - 1 }>(x, s, layer, out, accumulate, relu, skip),
+        (3, 1) => run::<T, D, 3, 9, 1, { XC + 2 }>(a, layer, dst, rows),
+        (1, 1) => run::<T, D, 1, 1, 1, XC>(a, layer, dst, rows),
+        (3, 2) => run::<T, D, 3, 9, 2, { 2 * XC + 1 }>(a, layer, dst, rows),
+        (1, 2) => run::<T, D, 1, 1, 2, { 2 * XC - 1 }>(a, layer, dst, rows),
         _ => return false,
     }
     true
+}
+
+/// A call's input and options.
+#[derive(Clone, Copy)]
+struct Args<'a> {
+    x: &'a [f32],
+    s: ConvShape,
+    accumulate: bool,
+    relu: bool,
+    skip: Option<Skip<'a>>,
 }
 
 /// Zeros for rows and columns outside the map.
@@ -56,20 +126,17 @@ static ZERO: [f32; 2 * XC + 1] = [0.0; 2 * XC + 1];
 /// f32 `[ci][tap][co]` (the block's 16 weights of one tap side by side), then every tile sums
 /// over the chunk. Between chunks a tile's partial sums wait in `out` (exact f32 values), so
 /// each element still sums bias, then input channels, rows, columns in order.
-fn run<T: Elem, const K: usize, const KK: usize, const S: usize, const WIN: usize>(
-    x: &[f32],
-    s: ConvShape,
+fn run<T: Elem, D: Dst, const K: usize, const KK: usize, const S: usize, const WIN: usize>(
+    a: Args<'_>,
     layer: &Packed<'_, T>,
-    out: &mut [f32],
-    accumulate: bool,
-    relu: bool,
-    skip: Option<Skip<'_>>,
+    dst: &mut D,
+    rows: Range<usize>,
 ) {
+    let Args { x, s, accumulate, relu, skip } = a;
     let ConvShape { h, w, .. } = s;
     let (c_in, c_out) = (layer.c_in, layer.c_out);
     let p = K / 2;
     let (oh, ow) = (out_size(h, K, S), out_size(w, K, S));
-    let plane = oh * ow;
     let per_out = c_in * KK;
     let Some(zero) = ZERO.get(..WIN).and_then(|z| <&[f32; WIN]>::try_from(z).ok()) else { return };
     let mut staged = [[[[0.0f32; 8]; 2]; KK]; CH];
@@ -90,14 +157,18 @@ fn run<T: Elem, const K: usize, const KK: usize, const S: usize, const WIN: usiz
                 }
             }
             let (first, last) = (ci0 == 0, ci0 + nci >= c_in);
-            for oy in 0..oh {
+            for oy in rows.start..rows.end.min(oh) {
                 for ox0 in (0..ow).step_by(XC) {
                     let nx = XC.min(ow - ox0);
                     let at = oy * ow + ox0;
                     if let Some(k) = skip {
                         if k.inactive(at, nx) {
                             if first {
-                                k.fill(out, plane, at, nx, co0, nco);
+                                for c in co0..co0 + nco {
+                                    if let Some(o) = dst.cells(c, at, nx) {
+                                        o.fill(k.bg.get(c).copied().unwrap_or(0.0));
+                                    }
+                                }
                             }
                             continue;
                         }
@@ -106,8 +177,7 @@ fn run<T: Elem, const K: usize, const KK: usize, const S: usize, const WIN: usiz
                     let mut acc = [[[0.0f32; 8]; 2]; XC];
                     for (c, (half, lane)) in (0..nco).map(|c| (c / 8, c % 8)).enumerate() {
                         let b = layer.bias.get(co0 + c).copied().unwrap_or(0.0);
-                        let base = (co0 + c) * plane + at;
-                        let old = out.get(base..base + nx).unwrap_or(&[]);
+                        let old = dst.cells(co0 + c, at, nx).map_or(&[][..], |v| &*v);
                         for (j, col) in acc.iter_mut().enumerate() {
                             let o = old.get(j).copied().unwrap_or(0.0);
                             let v = if !first {
@@ -167,8 +237,7 @@ fn run<T: Elem, const K: usize, const KK: usize, const S: usize, const WIN: usiz
                     }
                     let acc = [[a0, b0], [a1, b1], [a2, b2], [a3, b3]];
                     for (c, (half, lane)) in (0..nco).map(|c| (c / 8, c % 8)).enumerate() {
-                        let base = (co0 + c) * plane + at;
-                        if let Some(o) = out.get_mut(base..base + nx) {
+                        if let Some(o) = dst.cells(co0 + c, at, nx) {
                             for (d, col) in o.iter_mut().zip(acc.iter()) {
                                 let v = col.get(half).and_then(|v| v.get(lane)).copied().unwrap_or(0.0);
                                 *d = if relu && last { v.max(0.0) } else { v };
