@@ -157,6 +157,11 @@ fn run<T: Elem, D: Dst, const K: usize, const KK: usize, const S: usize, const W
                 }
             }
             let (first, last) = (ci0 == 0, ci0 + nci >= c_in);
+            // The block's biases as two registers (a fresh tile starts from them).
+            let mut bias = [[0.0f32; 8]; 2];
+            for (c, d) in bias.iter_mut().flatten().enumerate().take(nco) {
+                *d = layer.bias.get(co0 + c).copied().unwrap_or(0.0);
+            }
             for oy in rows.start..rows.end.min(oh) {
                 for ox0 in (0..ow).step_by(XC) {
                     let nx = XC.min(ow - ox0);
@@ -174,8 +179,10 @@ fn run<T: Elem, D: Dst, const K: usize, const KK: usize, const S: usize, const W
                         }
                     }
                     // acc[j][v][l]: column j, channel co0 + 8v + l.
-                    let mut acc = [[[0.0f32; 8]; 2]; XC];
-                    for (c, (half, lane)) in (0..nco).map(|c| (c / 8, c % 8)).enumerate() {
+                    let mut acc = [bias; XC];
+                    for (c, (half, lane)) in
+                        (0..if first && !accumulate { 0 } else { nco }).map(|c| (c / 8, c % 8)).enumerate()
+                    {
                         let b = layer.bias.get(co0 + c).copied().unwrap_or(0.0);
                         let old = dst.cells(co0 + c, at, nx).map_or(&[][..], |v| &*v);
                         for (j, col) in acc.iter_mut().enumerate() {
@@ -200,7 +207,28 @@ fn run<T: Elem, D: Dst, const K: usize, const KK: usize, const S: usize, const W
                     // Eight named accumulators (one register each), so nothing is kept in memory.
                     let [[mut a0, mut b0], [mut a1, mut b1], [mut a2, mut b2], [mut a3, mut b3]] = acc;
                     let mut pad = [[0.0f32; WIN]; K];
-                    for (ci, taps) in staged.iter().enumerate().take(nci) {
+                    // 1×1 interior tile: its WIN inputs of each input plane are read in place, one
+                    // plane after the other (no window copy, no tap loop).
+                    let pointwise = K == 1 && interior;
+                    if pointwise {
+                        let planes = x.get(ci0 * h * w + base..).unwrap_or(&[]).chunks((h * w).max(1));
+                        for (row, taps) in planes.zip(staged.iter()).take(nci) {
+                            let (Some(win), Some([wa, wb])) = (row.first_chunk::<WIN>(), taps.first()) else {
+                                continue;
+                            };
+                            let xv = |j: usize| win.get(j * S).copied().unwrap_or(0.0);
+                            let (x0v, x1v, x2v, x3v) = (xv(0), xv(1), xv(2), xv(3));
+                            fma(&mut a0, wa, x0v);
+                            fma(&mut b0, wb, x0v);
+                            fma(&mut a1, wa, x1v);
+                            fma(&mut b1, wb, x1v);
+                            fma(&mut a2, wa, x2v);
+                            fma(&mut b2, wb, x2v);
+                            fma(&mut a3, wa, x3v);
+                            fma(&mut b3, wb, x3v);
+                        }
+                    }
+                    for (ci, taps) in staged.iter().enumerate().take(if pointwise { 0 } else { nci }) {
                         let cb = (ci0 + ci) * h * w;
                         if !interior {
                             // The K input rows of this output row, zeros outside the map.
@@ -237,7 +265,15 @@ fn run<T: Elem, D: Dst, const K: usize, const KK: usize, const S: usize, const W
                     }
                     let acc = [[a0, b0], [a1, b1], [a2, b2], [a3, b3]];
                     for (c, (half, lane)) in (0..nco).map(|c| (c / 8, c % 8)).enumerate() {
-                        if let Some(o) = dst.cells(co0 + c, at, nx) {
+                        let mut o = dst.cells(co0 + c, at, nx);
+                        if let Some(o) = o.as_deref_mut().and_then(|o| o.first_chunk_mut::<XC>()) {
+                            // A whole tile: one 4-wide store.
+                            let v = |j: usize| {
+                                acc.get(j).and_then(|c| c.get(half)).and_then(|v| v.get(lane)).copied().unwrap_or(0.0)
+                            };
+                            let t = [v(0), v(1), v(2), v(3)];
+                            *o = if relu && last { t.map(|v| v.max(0.0)) } else { t };
+                        } else if let Some(o) = o {
                             for (d, col) in o.iter_mut().zip(acc.iter()) {
                                 let v = col.get(half).and_then(|v| v.get(lane)).copied().unwrap_or(0.0);
                                 *d = if relu && last { v.max(0.0) } else { v };
