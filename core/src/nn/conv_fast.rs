@@ -218,14 +218,14 @@ fn run<T: Elem, D: Dst, const K: usize, const KK: usize, const S: usize, const W
                             };
                             let xv = |j: usize| win.get(j * S).copied().unwrap_or(0.0);
                             let (x0v, x1v, x2v, x3v) = (xv(0), xv(1), xv(2), xv(3));
-                            fma(&mut a0, wa, x0v);
-                            fma(&mut b0, wb, x0v);
-                            fma(&mut a1, wa, x1v);
-                            fma(&mut b1, wb, x1v);
-                            fma(&mut a2, wa, x2v);
-                            fma(&mut b2, wb, x2v);
-                            fma(&mut a3, wa, x3v);
-                            fma(&mut b3, wb, x3v);
+                            fma::<K>(&mut a0, wa, x0v);
+                            fma::<K>(&mut b0, wb, x0v);
+                            fma::<K>(&mut a1, wa, x1v);
+                            fma::<K>(&mut b1, wb, x1v);
+                            fma::<K>(&mut a2, wa, x2v);
+                            fma::<K>(&mut b2, wb, x2v);
+                            fma::<K>(&mut a3, wa, x3v);
+                            fma::<K>(&mut b3, wb, x3v);
                         }
                     }
                     for (ci, taps) in staged.iter().enumerate().take(if pointwise { 0 } else { nci }) {
@@ -252,14 +252,14 @@ fn run<T: Elem, D: Dst, const K: usize, const KK: usize, const S: usize, const W
                                 // Output column j reads window column j·S + kx.
                                 let xv = |j: usize| win.get(j * S + kx).copied().unwrap_or(0.0);
                                 let (x0v, x1v, x2v, x3v) = (xv(0), xv(1), xv(2), xv(3));
-                                fma(&mut a0, wa, x0v);
-                                fma(&mut b0, wb, x0v);
-                                fma(&mut a1, wa, x1v);
-                                fma(&mut b1, wb, x1v);
-                                fma(&mut a2, wa, x2v);
-                                fma(&mut b2, wb, x2v);
-                                fma(&mut a3, wa, x3v);
-                                fma(&mut b3, wb, x3v);
+                                fma::<K>(&mut a0, wa, x0v);
+                                fma::<K>(&mut b0, wb, x0v);
+                                fma::<K>(&mut a1, wa, x1v);
+                                fma::<K>(&mut b1, wb, x1v);
+                                fma::<K>(&mut a2, wa, x2v);
+                                fma::<K>(&mut b2, wb, x2v);
+                                fma::<K>(&mut a3, wa, x3v);
+                                fma::<K>(&mut b3, wb, x3v);
                             }
                         }
                     }
@@ -286,11 +286,46 @@ fn run<T: Elem, D: Dst, const K: usize, const KK: usize, const S: usize, const W
     }
 }
 
-/// `a[l] += w[l] · x` over one register: 8 channels of one output column.
+/// `a[l] += w[l] · x` over one register: 8 channels of one output column. For 3×3 convs on an
+/// x86-64 build with FMA ([`FUSED`]) one fused multiply-add (one rounding, as [`fused_madd`]);
+/// otherwise a multiply and an add. 1×1 convs keep the separate pair: fused, their one-tap
+/// inner loop ran slower in `benches/conv.rs`.
 #[inline(always)]
-fn fma(a: &mut V, w: &V, x: f32) {
+fn fma<const K: usize>(a: &mut V, w: &V, x: f32) {
+    #[cfg(all(target_arch = "x86_64", target_feature = "fma"))]
+    if K == 3 {
+        use safe_arch::{fused_mul_add_m256, m256, set_splat_m256};
+        *a = fused_mul_add_m256(m256::from_array(*w), set_splat_m256(x), m256::from_array(*a)).to_array();
+        return;
+    }
     for (d, &wv) in a.iter_mut().zip(w.iter()) {
         *d += wv * x;
+    }
+}
+
+/// Whether this build's fast kernel fuses the multiply-adds of its 3×3 convs (x86-64 with the
+/// `fma` target feature, e.g. `-C target-cpu=native` or `x86-64-v3`).
+pub const FUSED: bool = cfg!(all(target_arch = "x86_64", target_feature = "fma"));
+
+/// Whether [`conv2d_fast`] computes a `k`×`k` conv at `stride` with fused multiply-adds (the
+/// sparse background must then be summed the same way).
+pub fn fuses(k: usize, stride: usize) -> bool {
+    FUSED && k == 3 && matches!(stride, 1 | 2)
+}
+
+/// `acc + w · x` with one rounding: the fused kernel's step for one lane (the hardware
+/// instruction where the build has it, else libm's correctly rounded `fmaf`, the same value).
+#[inline]
+pub fn fused_madd(acc: f32, w: f32, x: f32) -> f32 {
+    #[cfg(all(target_arch = "x86_64", target_feature = "fma"))]
+    {
+        use safe_arch::{fused_mul_add_m128_s, m128};
+        let r = fused_mul_add_m128_s(m128::from_array([w; 4]), m128::from_array([x; 4]), m128::from_array([acc; 4]));
+        r.to_array()[0]
+    }
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "fma")))]
+    {
+        libm::fmaf(w, x, acc)
     }
 }
 

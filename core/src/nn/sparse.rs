@@ -10,6 +10,7 @@
 
 use crate::model::weights::Packed;
 use crate::nn::conv::{conv2d_par, out_size, ConvShape};
+use crate::nn::conv_fast::{fused_madd, fuses};
 use crate::num::Elem;
 use crate::par::Fork;
 
@@ -113,7 +114,9 @@ pub fn conv<I: Elem, T: Elem>(
     }
     let border = src.bg.iter().take(layer.c_in).any(|&v| v != 0.0);
     let active = dilate(src.mask, s, border, dst.mask, accumulate);
-    background(layer, s.k * s.k, src.bg, dst.bg, accumulate, relu);
+    // The fast kernel's 3×3 convs may fuse their multiply-adds; the background follows suit.
+    let fused = I::as_f32(src.x).is_some() && fuses(s.k, s.stride);
+    background(layer, s.k * s.k, src.bg, dst.bg, accumulate, relu, fused);
     // Mostly active: the mask checks would only cost.
     let skip = (active * 4 < cells * 3).then_some(Skip { mask: &*dst.mask, bg: &*dst.bg });
     conv2d_par(src.x, s, layer, dst.x, accumulate, relu, ex.fork, skip);
@@ -151,7 +154,8 @@ pub fn dilate(src: &[u8], s: ConvShape, border: bool, dst: &mut [u8], accumulate
 
 /// `bg_out[co]` = the conv's output over a window of background inputs `bg_in`: bias (plus
 /// the old background when accumulating), then `w · bg_in` over input channels and taps in
-/// the kernels' order, then the optional ReLU.
+/// the kernels' order, each step rounded as the kernel rounds it (`fused`: one rounding, see
+/// `conv_fast::fuses`), then the optional ReLU.
 pub fn background<T: Elem>(
     layer: &Packed<'_, T>,
     taps: usize,
@@ -159,6 +163,7 @@ pub fn background<T: Elem>(
     bg_out: &mut [f32],
     accumulate: bool,
     relu: bool,
+    fused: bool,
 ) {
     let per_out = layer.c_in * taps;
     for (co, d) in bg_out.iter_mut().enumerate().take(layer.c_out) {
@@ -168,7 +173,7 @@ pub fn background<T: Elem>(
         for (ci, wt) in wrow.chunks_exact(taps.max(1)).enumerate() {
             let v = bg_in.get(ci).copied().unwrap_or(0.0);
             for wv in wt {
-                acc += wv.to_f32() * v;
+                acc = if fused { fused_madd(acc, wv.to_f32(), v) } else { acc + wv.to_f32() * v };
             }
         }
         *d = if relu { acc.max(0.0) } else { acc };
@@ -274,9 +279,17 @@ mod tests {
             let mut out = vec![old; c_out * h * w];
             crate::nn::conv::conv2d_reference(&x, s, &layer, &mut out, accumulate, relu);
             let mut bg = vec![old; c_out];
-            background(&layer, 9, &bg_in, &mut bg, accumulate, relu);
+            background(&layer, 9, &bg_in, &mut bg, accumulate, relu, false);
             for co in 0..c_out {
                 assert_eq!(out[co * h * w + 2 * w + 2], bg[co], "channel {co}");
+            }
+            // The fast kernel, fused or not as this build's is (`fuses`), and its background.
+            let mut out = vec![old; c_out * h * w];
+            crate::nn::conv_fast::conv2d_fast(&x, s, &layer, &mut out, accumulate, relu, None);
+            let mut bg = vec![old; c_out];
+            background(&layer, 9, &bg_in, &mut bg, accumulate, relu, fuses(3, 1));
+            for co in 0..c_out {
+                assert_eq!(out[co * h * w + 2 * w + 2].to_bits(), bg[co].to_bits(), "fast, channel {co}");
             }
         }
     }
