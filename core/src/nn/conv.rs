@@ -27,7 +27,7 @@ pub struct ConvShape {
 }
 
 /// [`conv2d`], split over the host's [`Fork`] when given and the conv is big enough. The fast
-/// kernel's blocks of [`CO`] output channels go half to each thread; an odd block left over is
+/// kernel's blocks of [`conv_fast::CO`] output channels go half to each thread; an odd block left over is
 /// split by output rows, at the row that halves its active cells (all cells when dense). Other
 /// kernels split the output channels at a block. Each element is computed by the same kernel
 /// in the same order as unsplit, so the result is the same bits.

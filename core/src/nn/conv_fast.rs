@@ -3,7 +3,8 @@
 //! SIMD registers for the whole sum over input channels and taps. One step is one tap of one
 //! input channel: the tile's 16 weights (two vector loads from the staged weights), each of the
 //! 4 inputs broadcast once (and shared by the taps of a row), 8 multiply-adds of 8 lanes (AVX2
-//! under `-C target-cpu=native` / `x86-64-v3`: fixed-size arrays the compiler vectorises). Six
+//! under `-C target-cpu=native` / `x86-64-v3`: fixed-size arrays the compiler vectorises; with
+//! FMA in the target the 3×3 steps are fused multiply-adds, [`FUSED`]). Six
 //! columns (twelve accumulators) spilled to the stack and ran slower. Stride 2 costs what stride 1 does:
 //! inputs are broadcast, never shuffled. Interior tiles read the input rows in place; edge tiles
 //! copy a zero-padded window. Per output element the sum runs bias, then input channels, rows,
@@ -400,5 +401,21 @@ mod tests {
             false,
             None
         ));
+    }
+
+    /// One rounding: where `acc + w · x` rounds twice and loses the low bits of the product,
+    /// the fused step keeps them (and equals libm's correctly rounded `fmaf` in every build).
+    #[test]
+    fn fused_madd_rounds_once() {
+        let e = f32::EPSILON;
+        let (w, x, acc) = (1.0 + e, 1.0 - e, -1.0);
+        // (1 + e)(1 − e) − 1 = −e²: lost by the separate multiply, kept by the fused step.
+        assert_eq!(acc + w * x, 0.0);
+        assert_eq!(fused_madd(acc, w, x), -e * e);
+        for (a, b, c) in [(w, x, acc), (0.1, 0.2, 0.3), (-3.5e-3, 7.25, 1e-8), (1e30, 1e8, -1e38)] {
+            assert_eq!(fused_madd(c, a, b).to_bits(), libm::fmaf(a, b, c).to_bits());
+        }
+        assert_eq!(fuses(3, 1), FUSED);
+        assert!(!fuses(1, 1) && !fuses(3, 3));
     }
 }
