@@ -315,13 +315,18 @@ mod tests {
         out
     }
 
+    /// Pseudo-random values in [−0.5, 0.5) from `seed` (an LCG: the same values every run).
+    fn uniform(seed: u32) -> impl FnMut() -> f32 {
+        let mut s = seed;
+        move || {
+            s = s.wrapping_mul(1664525).wrapping_add(1013904223);
+            (s >> 8) as f32 / (1u32 << 24) as f32 - 0.5
+        }
+    }
+
     #[test]
     fn matches_the_seven_loop_conv() {
-        let mut seed = 7u32;
-        let mut rnd = || {
-            seed = seed.wrapping_mul(1664525).wrapping_add(1013904223);
-            (seed >> 8) as f32 / (1u32 << 24) as f32 - 0.5
-        };
+        let mut rnd = uniform(7);
         for &(c_in, c_out, h, w, k, s) in &[
             (3, 4, 8, 8, 3, 1),
             (2, 5, 9, 7, 3, 2),
@@ -364,11 +369,7 @@ mod tests {
     /// active cells sparse), a single block by rows only, the f16-input kernel by channels.
     #[test]
     fn split_over_a_fork_is_the_same_bits() {
-        let mut seed = 11u32;
-        let mut rnd = || {
-            seed = seed.wrapping_mul(1664525).wrapping_add(1013904223);
-            (seed >> 8) as f32 / (1u32 << 24) as f32 - 0.5
-        };
+        let mut rnd = uniform(11);
         for &(c_in, c_out, h, w, k, st) in &[
             (8, 48, 30, 40, 3, 1),
             (8, 14, 40, 40, 3, 1),
