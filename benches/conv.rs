@@ -27,7 +27,7 @@ fn bench(c: &mut Criterion) {
         ("down 96->48 96x96 3x3 s2", 96, 48, 96, 96, 3, 2),
         ("lateral 96->64 24x24 1x1", 96, 64, 24, 24, 1, 1),
     ];
-    let two = kpbev::threads::TwoThreads::new().expect("two worker threads");
+    let two = kpbev::threads::TwoThreads::new().expect("the fork's worker thread");
     let mut g = c.benchmark_group("conv");
     g.sample_size(10);
     for (name, c_in, c_out, h, w, k, stride) in shapes {
