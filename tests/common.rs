@@ -5,6 +5,7 @@ use std::sync::OnceLock;
 
 use kpbev::astyx;
 use kpbev::model_file::{new_random_model, preset_config, Dtype};
+use kpbev_core::point::scratch::Scratch;
 use kpbev_core::{arena_bytes, Capacities, Config, Detection, Detector, GridKind, Pose, Preset, RadarPoint, Size};
 
 /// The Astyx root, or None (and a printed reason) when the dataset is absent.
@@ -79,3 +80,39 @@ pub fn out_buf(caps: &Capacities) -> Vec<Detection> {
 
 /// Bit patterns of detections, for exact comparison.
 pub use kpbev::fuzz_input::bits;
+
+/// Owned buffers behind the point loops' `Scratch` (the detector carves them from its arena).
+pub struct ScratchBufs {
+    input: Vec<f32>,
+    out: Vec<f32>,
+    cand: Vec<u64>,
+    nb: Vec<u32>,
+    acc: Vec<f32>,
+    kp_out: Vec<f32>,
+}
+
+impl ScratchBufs {
+    /// `input` floats of a renderer's input row, `out` of its output (and of the KPConv's),
+    /// `points` neighbour candidates, `max_neighbors` neighbours, `acc` accumulator floats.
+    pub fn new(input: usize, out: usize, points: usize, max_neighbors: usize, acc: usize) -> Self {
+        ScratchBufs {
+            input: vec![0.0; input],
+            out: vec![0.0; out],
+            cand: vec![0; points],
+            nb: vec![0; max_neighbors],
+            acc: vec![0.0; acc],
+            kp_out: vec![0.0; out],
+        }
+    }
+
+    pub fn scratch(&mut self) -> Scratch<'_, f32> {
+        Scratch {
+            input: &mut self.input,
+            out: &mut self.out,
+            cand: &mut self.cand,
+            nb: &mut self.nb,
+            acc: &mut self.acc,
+            kp_out: &mut self.kp_out,
+        }
+    }
+}

@@ -24,7 +24,6 @@ use kpbev_core::nn::head::{heads, HeadBuffers};
 use kpbev_core::nn::sparse::{mark_nonzero, Exec, Map, View, ZERO_BG};
 use kpbev_core::point::kpconv::Rows;
 use kpbev_core::point::preprocess::{preprocess, PreBuffers};
-use kpbev_core::point::scratch::Scratch;
 use kpbev_core::post::decode::{decode, DecodeBuffers};
 use kpbev_core::render::kpbev::{render_kpbev, KpbevBuffers, KpbevLayers};
 use kpbev_core::render::pillars::render_pillars;
@@ -233,10 +232,10 @@ fn stage_by_stage(r: &mut Report, cfg: &Config, model: &[u8], g: &HashMap<&str, 
     }
     let (mut keys, mut vals) = (vec![0u64; slots], vec![0u32; slots]);
     let (mut start, mut fill, mut bucket, mut order) = (vec![0u32; n + 1], vec![0u32; n], vec![0u32; n], vec![0u32; n]);
-    let mut cand = vec![0u64; n];
-    let mut nb = vec![0u32; mnb];
     let rc = cfg.render_channels as usize;
-    let mut acc = vec![0f32; k * cp.max(rc).max(64) + 1024];
+    // One scratch for preprocessing (which needs only its neighbour query and accumulators)
+    // and the renderers.
+    let mut sb = common::ScratchBufs::new((cp + 7).max(rc), rc, n, mnb, k * cp.max(rc).max(64) + 1024);
     if let Some(pre) = cfg.preprocess {
         let index = RadiusIndex::build(
             IndexBuffers {
@@ -254,10 +253,7 @@ fn stage_by_stage(r: &mut Report, cfg: &Config, model: &[u8], g: &HashMap<&str, 
         );
         let c = pre.channels as usize;
         let (mut ping, mut pong) = (vec![0f32; n * c], vec![0f32; n * c]);
-        // Preprocessing needs only the neighbour query and the accumulators of the scratch.
-        let scratch =
-            Scratch { input: &mut [], out: &mut [], cand: &mut cand, nb: &mut nb, acc: &mut acc, kp_out: &mut [] };
-        let buf = PreBuffers { ping: &mut ping, pong: &mut pong, scratch };
+        let buf = PreBuffers { ping: &mut ping, pong: &mut pong, scratch: sb.scratch() };
         preprocess(&pre, k, &index, &pos, n, &mut feat, cp, &mut wc, buf, None).expect("preprocess");
         r.check("preprocess", &feat, g["points.out"], 1e-4);
     }
@@ -293,12 +289,11 @@ fn stage_by_stage(r: &mut Report, cfg: &Config, model: &[u8], g: &HashMap<&str, 
             1e-4,
         );
         let mut anchor_feat = vec![0f32; a * rc];
-        let mut input = vec![0f32; (cp + 7).max(rc)];
-        let mut out = vec![0f32; rc];
         match cfg.renderer {
             Renderer::PointPillars => {
                 let layer = wc.linear(cp + 4, rc).expect("linear");
-                render_pillars(&cfg.grid, i, &pos, rows, &anchors, &pa, &layer, &mut input, &mut out, &mut anchor_feat);
+                let s = sb.scratch();
+                render_pillars(&cfg.grid, i, &pos, rows, &anchors, &pa, &layer, s.input, s.out, &mut anchor_feat);
             }
             Renderer::Kpbev => {
                 let layers = KpbevLayers {
@@ -322,19 +317,8 @@ fn stage_by_stage(r: &mut Report, cfg: &Config, model: &[u8], g: &HashMap<&str, 
                     rho,
                 );
                 let mut point_feat = vec![0f32; n * rc];
-                let mut kp_out = vec![0f32; rc];
-                let buf = KpbevBuffers {
-                    point_feat: &mut point_feat,
-                    anchor_feat: &mut anchor_feat,
-                    scratch: Scratch {
-                        input: &mut input,
-                        out: &mut out,
-                        cand: &mut cand,
-                        nb: &mut nb,
-                        acc: &mut acc,
-                        kp_out: &mut kp_out,
-                    },
-                };
+                let buf =
+                    KpbevBuffers { point_feat: &mut point_feat, anchor_feat: &mut anchor_feat, scratch: sb.scratch() };
                 render_kpbev(&cfg.grid, i, rho_k, &pos, rows, &anchors, &pa, &index, &layers, buf, None);
             }
         }

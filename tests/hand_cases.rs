@@ -11,7 +11,6 @@ use kpbev_core::model::config::Grid;
 use kpbev_core::model::weights::Packed;
 use kpbev_core::nn::conv::{conv2d, ConvShape};
 use kpbev_core::point::kpconv::{kpconv_at, Rows};
-use kpbev_core::point::scratch::Scratch;
 use kpbev_core::post::decode::{decode, DecodeBuffers};
 use kpbev_core::post::iou::{rotated_iou, BevBox};
 use kpbev_core::post::nms::{nms, Candidate};
@@ -159,21 +158,9 @@ fn hand_kpbev_renderer() {
     let idx = index(&pos, c["rho"].as_f64().unwrap() as f32);
     let mnb = c["max_neighbors"].as_u64().unwrap() as usize;
     let (mut point_feat, mut anchor_feat) = (vec![0f32; n * 2], vec![0f32; cells.len()]);
-    let (mut input, mut out, mut cand, mut nb) = (vec![0f32; 8], vec![0f32; 2], vec![0u64; n], vec![0u32; mnb]);
-    let (mut acc, mut kp_out) = (vec![0f32; 16], vec![0f32; 1]);
+    let mut sb = crate::common::ScratchBufs::new(8, 2, n, mnb, 16);
     let f = Rows { data: &feat, stride: 1, offset: 0, channels: 1 };
-    let buf = KpbevBuffers {
-        point_feat: &mut point_feat,
-        anchor_feat: &mut anchor_feat,
-        scratch: Scratch {
-            input: &mut input,
-            out: &mut out,
-            cand: &mut cand,
-            nb: &mut nb,
-            acc: &mut acc,
-            kp_out: &mut kp_out,
-        },
-    };
+    let buf = KpbevBuffers { point_feat: &mut point_feat, anchor_feat: &mut anchor_feat, scratch: sb.scratch() };
     render_kpbev(&g, 0, c["rho_k"].as_f64().unwrap() as f32, &pos, f, &anchors, &pa, &idx, &layers, buf, None);
     close(&point_feat, &flat(&c["expected_point_features"]), "kpbev point features");
     close(&anchor_feat, &flat(&c["expected_rows"]), "kpbev rows");

@@ -26,11 +26,30 @@ pub struct ConvShape {
     pub stride: usize,
 }
 
+/// One conv call's input and options: what every kernel takes besides the layer and output.
+#[derive(Clone, Copy)]
+pub struct Call<'a, I = f32> {
+    pub x: &'a [I],
+    pub s: ConvShape,
+    /// Add the output's old contents (the residual) instead of overwriting them.
+    pub accumulate: bool,
+    pub relu: bool,
+    /// Background tiles to skip (`sparse.rs`), indexed by the call's output channels.
+    pub skip: Option<Skip<'a>>,
+}
+
+impl<I> Call<'_, I> {
+    /// The same call for the layer's output channels from `c` on (a split's second part).
+    fn channels_from(self, c: usize) -> Self {
+        Call { skip: self.skip.map(|k| k.from_channel(c)), ..self }
+    }
+}
+
 /// [`conv2d`], split over the host's [`Fork`] when given and the conv is big enough. The fast
-/// kernel's blocks of [`conv_fast::CO`] output channels go half to each thread; an odd block left over is
-/// split by output rows, at the row that halves its active cells (all cells when dense). Other
-/// kernels split the output channels at a block. Each element is computed by the same kernel
-/// in the same order as unsplit, so the result is the same bits.
+/// kernel's blocks of [`conv_fast::CO`] output channels go half to each thread; an odd block
+/// left over is split by output rows, at the row that halves its active cells (all cells when
+/// dense). Other kernels split the output channels at a block. Each element is computed by the
+/// same kernel in the same order as unsplit, so the result is the same bits.
 #[allow(clippy::too_many_arguments)]
 pub fn conv2d_par<I: Elem, T: Elem>(
     x: &[I],
@@ -46,10 +65,10 @@ pub fn conv2d_par<I: Elem, T: Elem>(
     let macs = layer.c_out * layer.c_in * s.k * s.k * oh * ow;
     let fork = fork.filter(|_| macs >= crate::par::MIN_SPLIT_MACS);
     let done = match (fork, I::as_f32(x)) {
-        (Some(f), Some(xf)) if conv_fast::supports(s.k, s.stride) => {
-            split_fast(xf, s, layer, out, accumulate, relu, f, skip)
+        (Some(f), Some(x)) if conv_fast::supports(s.k, s.stride) => {
+            split_fast(Call { x, s, accumulate, relu, skip }, layer, out, f)
         }
-        (Some(f), _) => split_channels(x, s, layer, out, accumulate, relu, f, skip),
+        (Some(f), _) => split_channels(Call { x, s, accumulate, relu, skip }, layer, out, f),
         _ => false,
     };
     if !done {
@@ -57,16 +76,27 @@ pub fn conv2d_par<I: Elem, T: Elem>(
     }
 }
 
-/// Output channels `r` of a `kk`-tap `layer` (weights and biases), or `None` past its end.
-fn channels<'w, T: Elem>(layer: &Packed<'w, T>, kk: usize, r: core::ops::Range<usize>) -> Option<Packed<'w, T>> {
-    let per_out = layer.c_in * kk;
-    Some(Packed {
-        w: layer.w.get(r.start * per_out..r.end * per_out)?,
-        bias: layer.bias.get(r.clone())?,
-        kernel_points: &[],
-        c_in: layer.c_in,
-        c_out: r.len(),
-    })
+/// Some output channels of a layer and their output.
+type Part<'w, 'o, T> = (Packed<'w, T>, &'o mut [f32]);
+
+/// `layer` (`kk` taps) and its output `out` (`plane` cells a channel) split at output channel
+/// `c`: the channels before `c` and those from `c` on, or `None` if a buffer is too short.
+fn split_at<'w, 'o, T: Elem>(
+    layer: &Packed<'w, T>,
+    kk: usize,
+    out: &'o mut [f32],
+    plane: usize,
+    c: usize,
+) -> Option<[Part<'w, 'o, T>; 2]> {
+    if layer.w.len() < layer.c_out * layer.c_in * kk || layer.bias.len() < layer.c_out {
+        return None;
+    }
+    let (wa, wb) = layer.w.split_at_checked(c * layer.c_in * kk)?;
+    let (ba, bb) = layer.bias.split_at_checked(c)?;
+    let (oa, ob) = out.split_at_mut_checked(c * plane)?;
+    let rest = layer.c_out.checked_sub(c)?;
+    let part = |w, bias, c_out| Packed { w, bias, kernel_points: &[], c_in: layer.c_in, c_out };
+    Some([(part(wa, ba, c), oa), (part(wb, bb, rest), ob)])
 }
 
 /// The row where the active cells of `skip`'s mask (all cells without one) reach half.
@@ -85,19 +115,10 @@ fn balance_row(oh: usize, ow: usize, skip: Option<Skip<'_>>) -> usize {
 }
 
 /// The fast kernel on two threads (see [`conv2d_par`]); `false` (nothing written) if the
-/// layer's buffers are too short to split.
-#[allow(clippy::too_many_arguments)]
-fn split_fast<T: Elem>(
-    x: &[f32],
-    s: ConvShape,
-    layer: &Packed<'_, T>,
-    out: &mut [f32],
-    accumulate: bool,
-    relu: bool,
-    f: &dyn crate::par::Fork,
-    skip: Option<Skip<'_>>,
-) -> bool {
+/// buffers are too short to split.
+fn split_fast<T: Elem>(c: Call<'_>, layer: &Packed<'_, T>, out: &mut [f32], f: &dyn crate::par::Fork) -> bool {
     use conv_fast::{conv2d_fast_rows, Band, Flat, CO};
+    let s = c.s;
     let (oh, ow) = (out_size(s.h, s.k, s.stride), out_size(s.w, s.k, s.stride));
     let (plane, c_out, kk) = (oh * ow, layer.c_out, s.k * s.k);
     if out.len() < c_out * plane {
@@ -105,30 +126,25 @@ fn split_fast<T: Elem>(
     }
     // Whole blocks for each thread: a = 0 .. pair, b = pair .. 2·pair; rows split the rest.
     let pair = c_out.div_ceil(CO) / 2 * CO;
-    let (b_end, shared) = ((2 * pair).min(c_out), c_out.saturating_sub(2 * pair));
-    let (Some(la), Some(lb), Some(ls)) =
-        (channels(layer, kk, 0..pair), channels(layer, kk, pair..b_end), channels(layer, kk, b_end..c_out))
-    else {
-        return false;
-    };
-    let Some((oa, rest)) = out.split_at_mut_checked(pair * plane) else { return false };
-    let Some((ob, os)) = rest.split_at_mut_checked((b_end - pair) * plane) else { return false };
-    let m = if shared > 0 { balance_row(oh, ow, skip) } else { oh };
+    let b_end = (2 * pair).min(c_out);
+    let Some([(lab, oab), (ls, os)]) = split_at(layer, kk, out, plane, b_end) else { return false };
+    let Some([(la, oa), (lb, ob)]) = split_at(&lab, kk, oab, plane, pair) else { return false };
+    let shared = ls.c_out;
+    let m = if shared > 0 { balance_row(oh, ow, c.skip) } else { oh };
     let (mut top, mut bottom): ([&mut [f32]; CO], [&mut [f32]; CO]) = Default::default();
     for ((t, b), p) in top.iter_mut().zip(bottom.iter_mut()).zip(os.chunks_mut(plane)) {
         (*t, *b) = p.split_at_mut((m * ow).min(p.len()));
     }
     let (top, bottom) = (top.get_mut(..shared).unwrap_or_default(), bottom.get_mut(..shared).unwrap_or_default());
-    let (sb, ss) = (skip.map(|k| k.from_channel(pair)), skip.map(|k| k.from_channel(b_end)));
-    let all = 0..usize::MAX;
+    let (cb, cs) = (c.channels_from(pair), c.channels_from(b_end));
     f.join(
         &mut || {
-            conv2d_fast_rows(x, s, &la, &mut Flat { out: oa, plane }, all.clone(), accumulate, relu, skip);
-            conv2d_fast_rows(x, s, &ls, &mut Band { rows: top, start: 0 }, 0..m, accumulate, relu, ss);
+            conv2d_fast_rows(c, &la, &mut Flat { out: oa, plane }, 0..oh);
+            conv2d_fast_rows(cs, &ls, &mut Band { rows: top, start: 0 }, 0..m);
         },
         &mut || {
-            conv2d_fast_rows(x, s, &lb, &mut Flat { out: ob, plane }, all.clone(), accumulate, relu, sb);
-            conv2d_fast_rows(x, s, &ls, &mut Band { rows: bottom, start: m * ow }, m..oh, accumulate, relu, ss);
+            conv2d_fast_rows(cb, &lb, &mut Flat { out: ob, plane }, 0..oh);
+            conv2d_fast_rows(cs, &ls, &mut Band { rows: bottom, start: m * ow }, m..oh);
         },
     );
     true
@@ -136,30 +152,22 @@ fn split_fast<T: Elem>(
 
 /// Any kernel on two threads, the output channels split at a block; `false` (nothing
 /// written) if there is only one block or the buffers are too short.
-#[allow(clippy::too_many_arguments)]
 fn split_channels<I: Elem, T: Elem>(
-    x: &[I],
-    s: ConvShape,
+    c: Call<'_, I>,
     layer: &Packed<'_, T>,
     out: &mut [f32],
-    accumulate: bool,
-    relu: bool,
     f: &dyn crate::par::Fork,
-    skip: Option<Skip<'_>>,
 ) -> bool {
+    let s = c.s;
     let plane = out_size(s.h, s.k, s.stride) * out_size(s.w, s.k, s.stride);
     let half = (layer.c_out / 2).div_ceil(conv_fast::CO) * conv_fast::CO;
     if half == 0 || half >= layer.c_out {
         return false;
     }
-    let kk = s.k * s.k;
-    let (Some(la), Some(lb)) = (channels(layer, kk, 0..half), channels(layer, kk, half..layer.c_out)) else {
-        return false;
-    };
-    let Some((oa, ob)) = out.split_at_mut_checked(half * plane) else { return false };
-    let sb = skip.map(|k| k.from_channel(half));
-    f.join(&mut || conv2d_skip(x, s, &la, oa, accumulate, relu, skip), &mut || {
-        conv2d_skip(x, s, &lb, ob, accumulate, relu, sb)
+    let Some([(la, oa), (lb, ob)]) = split_at(layer, s.k * s.k, out, plane, half) else { return false };
+    let cb = c.channels_from(half);
+    f.join(&mut || conv2d_skip(c.x, s, &la, oa, c.accumulate, c.relu, c.skip), &mut || {
+        conv2d_skip(cb.x, s, &lb, ob, cb.accumulate, cb.relu, cb.skip)
     });
     true
 }
@@ -395,7 +403,7 @@ mod tests {
                     let old: Vec<f32> = (0..c_out * oh * ow).map(|_| rnd()).collect();
                     let (mut one, mut two) = (old.clone(), old.clone());
                     conv2d_skip(&x, s, &layer, &mut one, accumulate, relu, skip);
-                    split_fast(&x, s, &layer, &mut two, accumulate, relu, &Serial, skip);
+                    split_fast(Call { x: &x, s, accumulate, relu, skip }, &layer, &mut two, &Serial);
                     assert!(one.iter().zip(&two).all(|(a, b)| a.to_bits() == b.to_bits()), "{c_out} {h} {w} {k} {st}");
                     // Through the dispatcher with a fork, and the f16-input kernel's channel split.
                     let mut par = old.clone();
@@ -404,7 +412,8 @@ mod tests {
                     if st == 1 {
                         let (mut one, mut two) = (old.clone(), old.clone());
                         conv2d_skip(&x16, s, &layer, &mut one, accumulate, relu, skip);
-                        let split = split_channels(&x16, s, &layer, &mut two, accumulate, relu, &Serial, skip);
+                        let split =
+                            split_channels(Call { x: &x16, s, accumulate, relu, skip }, &layer, &mut two, &Serial);
                         // One block (14 channels) is not split by channels.
                         assert_eq!(split, c_out > conv_fast::CO);
                         assert!(!split || one.iter().zip(&two).all(|(a, b)| a.to_bits() == b.to_bits()));
@@ -415,9 +424,10 @@ mod tests {
         // Nothing to split: one block for the channel split, short buffers for either.
         let layer = Packed { w: &[0.5f32; 9 * 16], bias: &[0.0; 16], kernel_points: &[], c_in: 1, c_out: 16 };
         let s = ConvShape { h: 4, w: 4, k: 3, stride: 1 };
-        assert!(!split_channels(&[0.0f32; 16], s, &layer, &mut [0.0; 256], false, false, &Serial, None));
+        let c = Call { x: &[0.0f32; 16], s, accumulate: false, relu: false, skip: None };
+        assert!(!split_channels(c, &layer, &mut [0.0; 256], &Serial));
         let short = Packed { w: &[0.5f32; 9 * 8], bias: &[0.0; 16], kernel_points: &[], c_in: 1, c_out: 16 };
-        assert!(!split_fast(&[0.0f32; 16], s, &short, &mut [0.0; 256], false, false, &Serial, None));
-        assert!(!split_fast(&[0.0f32; 16], s, &layer, &mut [0.0; 100], false, false, &Serial, None));
+        assert!(!split_fast(c, &short, &mut [0.0; 256], &Serial));
+        assert!(!split_fast(c, &layer, &mut [0.0; 100], &Serial));
     }
 }

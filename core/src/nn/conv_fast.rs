@@ -15,7 +15,7 @@
 use core::ops::Range;
 
 use crate::model::weights::Packed;
-use crate::nn::conv::{out_size, ConvShape};
+use crate::nn::conv::{out_size, Call, ConvShape};
 use crate::nn::sparse::Skip;
 use crate::num::Elem;
 
@@ -79,40 +79,19 @@ pub fn conv2d_fast<T: Elem>(
     skip: Option<Skip<'_>>,
 ) -> bool {
     let plane = out_size(s.h, s.k, s.stride) * out_size(s.w, s.k, s.stride);
-    conv2d_fast_rows(x, s, layer, &mut Flat { out, plane }, 0..usize::MAX, accumulate, relu, skip)
+    conv2d_fast_rows(Call { x, s, accumulate, relu, skip }, layer, &mut Flat { out, plane }, 0..usize::MAX)
 }
 
 /// [`conv2d_fast`] for output rows `rows` only (clipped to the map), written through `dst`.
-#[allow(clippy::too_many_arguments)]
-pub fn conv2d_fast_rows<T: Elem, D: Dst>(
-    x: &[f32],
-    s: ConvShape,
-    layer: &Packed<'_, T>,
-    dst: &mut D,
-    rows: Range<usize>,
-    accumulate: bool,
-    relu: bool,
-    skip: Option<Skip<'_>>,
-) -> bool {
-    let a = Args { x, s, accumulate, relu, skip };
-    match (s.k, s.stride) {
-        (3, 1) => run::<T, D, 3, 9, 1, { XC + 2 }>(a, layer, dst, rows),
-        (1, 1) => run::<T, D, 1, 1, 1, XC>(a, layer, dst, rows),
-        (3, 2) => run::<T, D, 3, 9, 2, { 2 * XC + 1 }>(a, layer, dst, rows),
-        (1, 2) => run::<T, D, 1, 1, 2, { 2 * XC - 1 }>(a, layer, dst, rows),
+pub fn conv2d_fast_rows<T: Elem, D: Dst>(c: Call<'_>, layer: &Packed<'_, T>, dst: &mut D, rows: Range<usize>) -> bool {
+    match (c.s.k, c.s.stride) {
+        (3, 1) => run::<T, D, 3, 9, 1, { XC + 2 }>(c, layer, dst, rows),
+        (1, 1) => run::<T, D, 1, 1, 1, XC>(c, layer, dst, rows),
+        (3, 2) => run::<T, D, 3, 9, 2, { 2 * XC + 1 }>(c, layer, dst, rows),
+        (1, 2) => run::<T, D, 1, 1, 2, { 2 * XC - 1 }>(c, layer, dst, rows),
         _ => return false,
     }
     true
-}
-
-/// A call's input and options.
-#[derive(Clone, Copy)]
-struct Args<'a> {
-    x: &'a [f32],
-    s: ConvShape,
-    accumulate: bool,
-    relu: bool,
-    skip: Option<Skip<'a>>,
 }
 
 /// Zeros for rows and columns outside the map.
@@ -128,12 +107,12 @@ static ZERO: [f32; 2 * XC + 1] = [0.0; 2 * XC + 1];
 /// over the chunk. Between chunks a tile's partial sums wait in `out` (exact f32 values), so
 /// each element still sums bias, then input channels, rows, columns in order.
 fn run<T: Elem, D: Dst, const K: usize, const KK: usize, const S: usize, const WIN: usize>(
-    a: Args<'_>,
+    c: Call<'_>,
     layer: &Packed<'_, T>,
     dst: &mut D,
     rows: Range<usize>,
 ) {
-    let Args { x, s, accumulate, relu, skip } = a;
+    let Call { x, s, accumulate, relu, skip } = c;
     let ConvShape { h, w, .. } = s;
     let (c_in, c_out) = (layer.c_in, layer.c_out);
     let p = K / 2;
@@ -313,7 +292,7 @@ pub const FUSED: bool = cfg!(all(target_arch = "x86_64", target_feature = "fma")
 /// Whether [`conv2d_fast`] computes a `k`×`k` conv at `stride` with fused multiply-adds (the
 /// sparse background must then be summed the same way).
 pub fn fuses(k: usize, stride: usize) -> bool {
-    FUSED && k == 3 && matches!(stride, 1 | 2)
+    FUSED && k == 3 && supports(k, stride)
 }
 
 /// `acc + w · x` with one rounding: the fused kernel's step for one lane (the hardware
