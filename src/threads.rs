@@ -2,10 +2,10 @@
 //! (a one-thread rayon pool) and the other on the caller's, so a detector with
 //! `set_fork(&two)` uses two cores for its convs and point loops (`kpbev bench --threads 2`).
 //! Results are the same bits as on one thread. The worker lives as long as the `TwoThreads`:
-//! a thread spawned per `join` (the first version) cost 50–300 µs per conv on this VM and often
-//! started on the caller's core; a two-worker pool's `join` from outside the pool often ran
-//! both halves on one worker while the other slept. Here the caller never waits to start its
-//! half, and the worker starts within ~5–60 µs (woken by the injected job).
+//! a thread spawned per `join` (the first version, 5b9a407) made the smaller convs no faster
+//! on two threads than on one in `benches/conv.rs`, and a two-worker pool's `join` from outside
+//! the pool often ran both halves on one worker while the other slept. Here the caller never
+//! waits to start its half, and the injected job wakes the worker.
 
 use kpbev_core::Fork;
 

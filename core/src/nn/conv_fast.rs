@@ -231,7 +231,7 @@ fn run<T: Elem, D: Dst, const K: usize, const KK: usize, const S: usize, const W
                                 let Some([wa, wb]) = taps.get(ky * K + kx) else { continue };
                                 // Output column j reads window column j·S + kx. The 8 steps are
                                 // written out as in the 1×1 path above: one helper taking the
-                                // accumulators by reference made the stride-2 conv ~12 % slower.
+                                // accumulators by reference made the stride-2 conv slower (`benches/conv.rs`).
                                 let xv = |j: usize| win.get(j * S + kx).copied().unwrap_or(0.0);
                                 let (x0v, x1v, x2v, x3v) = (xv(0), xv(1), xv(2), xv(3));
                                 fma::<K>(&mut a0, wa, x0v);
