@@ -64,38 +64,19 @@ pub fn write_model(cfg: &Config, tensors: &[Tensor], dtype: Dtype) -> Vec<u8> {
     out
 }
 
-/// The unit-radius 2D kernel point table of `shared/reference/kernel-points-2d.json` (K = 15),
-/// used when the table file is not at hand. Scaled by ρ and rotated per layer at init.
-pub const KERNEL_POINTS_15: [[f64; 2]; 15] = [
-    [0.0, 0.0],
-    [-0.285223, -0.301786],
-    [0.200645, -0.364904],
-    [-0.375602, 0.179756],
-    [0.412308, 0.077789],
-    [0.054452, 0.415997],
-    [-0.761098, -0.097439],
-    [-0.053311, -0.765534],
-    [0.754002, -0.199716],
-    [-0.243006, 0.740951],
-    [0.707061, 0.375032],
-    [0.478985, 0.654012],
-    [-0.691428, 0.395018],
-    [0.413468, -0.68898],
-    [-0.589564, -0.549357],
-];
+/// `data/kernel-points-2d.json`: the repository's copy of `shared/reference/kernel-points-2d.json`
+/// (SPEC §3), the one source of the kernel point tables here and in `train/` (a test checks the
+/// copy against the reference file).
+pub const KERNEL_TABLES_JSON: &str = include_str!("../data/kernel-points-2d.json");
 
-/// A unit-radius kernel disposition with `k` points: the table for K = 15, otherwise the
-/// centre plus one ring at 0.66 (the optimiser's result for K ≤ 9).
-pub fn unit_kernel(k: usize) -> Vec<[f64; 2]> {
-    if k == 15 {
-        return KERNEL_POINTS_15.to_vec();
-    }
-    let mut v = vec![[0.0, 0.0]];
-    for i in 1..k {
-        let a = 2.0 * PI * (i - 1) as f64 / (k - 1).max(1) as f64;
-        v.push([0.66 * a.cos(), 0.66 * a.sin()]);
-    }
-    v
+/// The unit-radius 2D kernel disposition with `k` points from the table file (K = 7, 15, 19),
+/// to be scaled by ρ and rotated per layer. `None` for a K the table does not have.
+pub fn unit_kernel(k: usize) -> Option<Vec<[f64; 2]>> {
+    let v: serde_json::Value = serde_json::from_str(KERNEL_TABLES_JSON).ok()?;
+    let points = v.get("dispositions")?.get(k.to_string())?.as_array()?;
+    let table: Option<Vec<[f64; 2]>> =
+        points.iter().map(|p| Some([p.get(0)?.as_f64()?, p.get(1)?.as_f64()?])).collect();
+    table.filter(|t| t.len() == k)
 }
 
 /// A model of `preset` on `grid` with deterministic random weights: He-normal weights,
@@ -133,8 +114,13 @@ pub fn random_model(cfg: &Config, seed: u64) -> Result<Vec<Tensor>, Error> {
             let k = shape[0];
             let rot = rng.uniform(0.0, 2.0 * PI);
             let (c, s) = (rot.cos(), rot.sin());
-            unit_kernel(k)
-                .iter()
+            let Some(unit) = unit_kernel(k) else {
+                err = Some(Error::UnsupportedModel {
+                    what: kpbev_core::Name::new("kernel_points: no table for this K (7, 15, 19)"),
+                });
+                return Ok(());
+            };
+            unit.iter()
                 .flat_map(|p| [((c * p[0] - s * p[1]) * rho) as f32, ((s * p[0] + c * p[1]) * rho) as f32])
                 .collect()
         } else if name.ends_with(".bn.weight") {
@@ -161,7 +147,10 @@ pub fn random_model(cfg: &Config, seed: u64) -> Result<Vec<Tensor>, Error> {
             vec![0.0; numel]
         } else {
             let Some(l) = layer else {
-                err = Some(name.clone());
+                err = Some(Error::InvalidModel {
+                    fault: kpbev_core::ModelFault::MissingTensor,
+                    tensor: kpbev_core::Name::new(&name),
+                });
                 return Ok(());
             };
             let fan_in = match l.kind {
@@ -183,13 +172,10 @@ pub fn random_model(cfg: &Config, seed: u64) -> Result<Vec<Tensor>, Error> {
         out.push((name, shape.to_vec(), values));
         Ok(())
     })?;
-    if let Some(name) = err {
-        return Err(Error::InvalidModel {
-            fault: kpbev_core::ModelFault::MissingTensor,
-            tensor: kpbev_core::Name::new(&name),
-        });
+    match err {
+        Some(e) => Err(e),
+        None => Ok(out),
     }
-    Ok(out)
 }
 
 /// The config of a preset with the regression statistics a random model uses: boxes of about

@@ -34,8 +34,19 @@ fn every_released_version_loads() {
     let n = det.detect(0, &Pose::IDENTITY, &mut out).unwrap();
     assert!(n >= 20, "{n} boxes");
     // The fixture equals what today's writer makes of the same config and seed, so the
-    // format has not drifted.
-    let again = write_model(&tiny_config(), &random_model(&tiny_config(), 7).unwrap(), Dtype::F16);
+    // format has not drifted. Its kernel points are the table before it was read from
+    // `data/kernel-points-2d.json` (points 11-14 of K = 15 differed): files keep the points they
+    // were made with, so the comparison takes them from the fixture.
+    let fixture = kpbev_core::model::safetensors::SafeTensors::parse(FIXTURE_V1).unwrap();
+    let mut tensors = random_model(&tiny_config(), 7).unwrap();
+    let mut replaced = 0;
+    for (name, _, values) in tensors.iter_mut().filter(|t| t.0.ends_with(".kernel_points")) {
+        let old = fixture.tensor(name).unwrap();
+        *values = (0..old.numel()).map(|i| old.get_f32(i).unwrap()).collect();
+        replaced += 1;
+    }
+    assert_eq!(replaced, 7, "3 preprocessing layers + 4 KPBEV scales");
+    let again = write_model(&tiny_config(), &tensors, Dtype::F16);
     assert_eq!(again, FIXTURE_V1, "the writer's output for format version 1 changed");
 }
 
@@ -105,4 +116,41 @@ fn every_shipped_model_loads_and_has_its_card() {
 fn sha256_hex(data: &[u8]) -> String {
     use sha2::Digest;
     sha2::Sha256::digest(data).iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// The kernel point tables (SPEC §3) that `kpbev model new` scales and rotates are those of
+/// `shared/reference/kernel-points-2d.json` itself, K = 7, 15 and 19 (1e-6); other K have none.
+#[test]
+fn kernel_tables_are_the_reference_file() {
+    use kpbev::model_file::unit_kernel;
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/reference/kernel-points-2d.json");
+    let Ok(text) = std::fs::read_to_string(&path) else {
+        assert!(std::env::var_os("CI").is_none(), "{} is absent", path.display());
+        eprintln!("skipping: {} is absent", path.display());
+        return;
+    };
+    let reference: serde_json::Value = serde_json::from_str(&text).unwrap();
+    for k in [7usize, 15, 19] {
+        let want = reference["dispositions"][k.to_string()].as_array().unwrap();
+        let got = unit_kernel(k).unwrap();
+        assert_eq!(got.len(), want.len(), "K = {k}");
+        for (i, (g, w)) in got.iter().zip(want).enumerate() {
+            for d in 0..2 {
+                let w = w[d].as_f64().unwrap();
+                assert!((g[d] - w).abs() <= 1e-6, "K = {k}, point {i}, axis {d}: {} vs {w}", g[d]);
+            }
+        }
+    }
+    assert!(unit_kernel(9).is_none());
+    // A random model's kernel points are the K = 15 table scaled by ρ and rotated: the same
+    // radii, point by point.
+    let cfg = reduced_config(Preset::KpbevSs);
+    let tensors = random_model(&cfg, 3).unwrap();
+    let (_, shape, pts) = tensors.iter().find(|t| t.0.ends_with(".kernel_points")).unwrap();
+    assert_eq!(shape, &vec![15, 2]);
+    let rho = f64::from(cfg.kpbev_radius(0).0);
+    for (p, u) in pts.chunks(2).zip(unit_kernel(15).unwrap()) {
+        let r = f64::from(p[0]).hypot(f64::from(p[1]));
+        assert!((r - rho * u[0].hypot(u[1])).abs() < 1e-5, "{r}");
+    }
 }

@@ -9,6 +9,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from .config import STAGES, Config
+from .grid_conv import anchor_conv3x3
 
 
 class ConvBn(nn.Module):
@@ -21,7 +22,15 @@ class ConvBn(nn.Module):
         nn.init.kaiming_normal_(self.weight, nonlinearity="relu")
         self.bn = nn.BatchNorm2d(c_out, eps=eps)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, cells: torch.Tensor | None = None) -> torch.Tensor:
+        """`cells`: the flat anchor cells of a rendered grid `x` (zero elsewhere), for the
+        anchor-only backward of `grid_conv` (3x3 stride 1 only)."""
+        if cells is not None and self.k == 3 and self.stride == 1:
+            return self.bn(anchor_conv3x3(x, self.weight, cells))
+        if self.k == 1 and self.stride > 1:
+            # The same products as a strided 1x1 conv, but its backward is a plain conv: the
+            # strided one's input gradient ran ~10x slower than its forward (issue 14).
+            return self.bn(F.conv2d(x[:, :, :: self.stride, :: self.stride], self.weight))
         return self.bn(F.conv2d(x, self.weight, stride=self.stride, padding=self.k // 2))
 
 
@@ -75,12 +84,13 @@ class Backbone(nn.Module):
         self.stem = nn.ModuleList(stem)
         self.stages = nn.ModuleList([Stage(cfg, s) for s in range(STAGES)])
 
-    def forward(self, grids: list) -> tuple[torch.Tensor, list]:
-        """`grids[i]`: `[B, 64, H_i, W_i]`. Returns the stem output and each stage's output
-        (without the concatenated grid)."""
+    def forward(self, grids: list, cells: torch.Tensor | None = None) -> tuple[torch.Tensor, list]:
+        """`grids[i]`: `[B, 64, H_i, W_i]`; `cells`: the flat anchor cells of `grids[0]` (optional,
+        a faster backward). Returns the stem output and each stage's output (without the
+        concatenated grid)."""
         x = grids[0]
-        for conv in self.stem:
-            x = torch.relu(conv(x))
+        for n, conv in enumerate(self.stem):
+            x = torch.relu(conv(x, cells if n == 0 else None))
         stem = x
         outs = []
         for s, stage in enumerate(self.stages):

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import copy
 import json
-import math
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -345,20 +345,20 @@ def tensor_specs(cfg: Config) -> list[tuple[str, tuple[int, ...]]]:
     return specs
 
 
+KERNEL_TABLE = Path(__file__).resolve().parents[2] / "data" / "kernel-points-2d.json"
+
+
+def kernel_tables() -> dict:
+    """`{K: [K, 2] float64}`: the unit-radius dispositions of `data/kernel-points-2d.json`, the
+    repository's copy of `shared/reference/kernel-points-2d.json` (SPEC 3; the tests check that
+    the two files agree). The Rust side (`src/model_file.rs`) embeds the same file."""
+    d = json.loads(KERNEL_TABLE.read_text())["dispositions"]
+    return {int(k): np.array(v, dtype=np.float64) for k, v in d.items()}
+
+
 def unit_kernel(k: int) -> np.ndarray:
-    """The unit-radius kernel table (shared/reference/kernel-points-2d.json, K = 15; model_file.rs)."""
-    if k == 15:
-        return np.array(KERNEL_POINTS_15, dtype=np.float64)
-    pts = [[0.0, 0.0]]
-    for i in range(1, k):
-        a = 2.0 * math.pi * (i - 1) / max(k - 1, 1)
-        pts.append([0.66 * math.cos(a), 0.66 * math.sin(a)])
-    return np.array(pts, dtype=np.float64)
-
-
-KERNEL_POINTS_15 = [
-    [0.0, 0.0], [-0.285223, -0.301786], [0.200645, -0.364904], [-0.375602, 0.179756],
-    [0.412308, 0.077789], [0.054452, 0.415997], [-0.761098, -0.097439], [-0.053311, -0.765534],
-    [0.754002, -0.199716], [-0.243006, 0.740951], [0.707061, 0.375032], [0.478985, 0.654012],
-    [-0.691428, 0.395018], [0.413468, -0.68898], [-0.589564, -0.549357],
-]
+    """The unit-radius kernel disposition with `k` points (K = 7, 15 or 19; ValueError otherwise)."""
+    tables = kernel_tables()
+    if k not in tables:
+        raise ValueError(f"no kernel point table for K = {k} (the tables have K = {sorted(tables)})")
+    return tables[k]

@@ -80,9 +80,12 @@ def radius_neighbors(q: torch.Tensor, pos: torch.Tensor, radius: float, cap: int
         ey = pos[None, :, 1] - qq[:, 1, None]
         d2 = ex * ex + ey * ey
         inside = d2 <= r2
+        # The nearest m by (distance, index): the bits of a non-negative f32 order as the value
+        # does, so the key (bits << 32 | index) is unique and a top-k of it is the stable sort's
+        # first m (outside the radius: +inf, last), without sorting every row (issue 14).
         d2 = torch.where(inside, d2, torch.full_like(d2, float("inf")))
-        # Stable sort on the distance keeps lower indices first among equal distances.
-        order = torch.sort(d2, dim=1, stable=True).indices[:, :m]
+        key = (d2.view(torch.int32).to(torch.int64) << 32) | torch.arange(n, dtype=torch.int64)
+        order = torch.topk(key, min(m, n), dim=1, largest=False, sorted=True).indices
         if order.shape[1] < m:
             pad = torch.full((order.shape[0], m - order.shape[1]), 0, dtype=torch.int64)
             order = torch.cat([order, pad], 1)

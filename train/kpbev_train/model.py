@@ -52,6 +52,12 @@ class KpbevNet(nn.Module):
         """`frames`: a list of `Frame` (or `(pos, feat)` pairs). Returns `(cls, reg)` head maps
         `[B, num_classes, Hh, Wh]`, `[B, groups * 6, Hh, Wh]`. With `keep`, every stage's output
         is stored in it (for the golden files)."""
+        grids, cells = self.point_stages(frames, keep)
+        return self.cnn(grids, cells, keep)
+
+    def point_stages(self, frames: list, keep: dict | None = None) -> tuple[list, torch.Tensor]:
+        """Preprocessing and grid rendering: one `[B, C_i, H_i, W_i]` grid per scale, and the flat
+        cells (`b * H * W + cell`) of the first grid's anchors."""
         cfg = self.cfg
         dev = next(self.parameters()).device
         pos_list, feat_list = [], []
@@ -76,10 +82,18 @@ class KpbevNet(nn.Module):
             else:
                 rows = r(pos, feat, anchors)
             grids.append(scatter(cfg, i, anchors, rows, b))
+            if i == 0:
+                cells = anchors.frame * (cfg.height(0) * cfg.width(0)) + anchors.cell
             if keep is not None:
                 keep[f"anchors.{i}"] = anchors
                 keep[f"render.{i}"] = rows
-        stem, stages = self.backbone(grids)
+        return grids, cells
+
+    def cnn(self, grids: list, cells: torch.Tensor | None = None, keep: dict | None = None):
+        """Backbone, FPN and heads on the rendered grids: `(cls, reg)`. `cells` (from
+        `point_stages`) gives the stem the anchor-only backward of `grid_conv`."""
+        cfg = self.cfg
+        stem, stages = self.backbone(grids, cells)
         levels = self.fpn(stages)
         cls, reg = self.heads(levels[cfg.head_stage])
         if keep is not None:

@@ -60,10 +60,11 @@ def batch_anchors(cfg: Config, scale: int, pos_list: list) -> BatchAnchors:
 def scatter(cfg: Config, scale: int, anchors: BatchAnchors, rows: torch.Tensor, batch: int) -> torch.Tensor:
     """Anchor features `[A, C]` onto `[B, C, H, W]` grids; empty cells are 0."""
     h, w = cfg.height(scale), cfg.width(scale)
+    # A channels-last view: oneDNN's forward convs run faster on it than on NCHW on the CPU.
     c = rows.shape[1]
-    flat = rows.new_zeros(batch * h * w, c)
-    flat = flat.index_copy(0, anchors.frame * (h * w) + anchors.cell, rows)
-    return flat.view(batch, h * w, c).permute(0, 2, 1).reshape(batch, c, h, w)
+    grid = rows.new_zeros(batch, h * w, c)
+    grid[anchors.frame, anchors.cell] = rows
+    return grid.view(batch, h * w, c).permute(0, 2, 1).reshape(batch, c, h, w)
 
 
 class PillarsRenderer(nn.Module):

@@ -18,11 +18,13 @@ the reference ego frame (`aggregate(..., crop=False)`), cropped after augmentati
 from __future__ import annotations
 
 import argparse
+import copy
 import csv
 import hashlib
 import json
 import math
 import os
+import shutil
 import time
 from pathlib import Path
 
@@ -164,6 +166,43 @@ def evaluate_loss(net, cfg, data, batch_size, device, limit=None) -> float:
     return tot / max(n, 1)
 
 
+class ValBest:
+    """Per-epoch val AP by the Rust core (`evaluate.core_ap`), logged to `val.csv`; the model file
+    of the epoch with the best car mAP is kept as `best.safetensors` (with `best.json`), also across
+    `--resume`. Only the val split is read, and only to pick the epoch (issue 14)."""
+
+    COLUMNS = ["epoch", "epoch_s", "val_loss", "ap0.5", "ap1.0", "ap2.0", "ap4.0", "map", "num_pred"]
+
+    def __init__(self, out: Path, resume: bool):
+        self.out, self.path = out, out / "best.safetensors"
+        self.csv = out / "val.csv"
+        self.epoch, self.map = -1, -1.0
+        meta = out / "best.json"
+        if resume and meta.exists():
+            b = json.loads(meta.read_text())
+            self.epoch, self.map = b["epoch"], b["map"]
+        if not (resume and self.csv.exists()):
+            self.csv.write_text(",".join(self.COLUMNS) + "\n")
+
+    def update(self, net, epoch: int, root: Path, frames: str, epoch_s: float, val_loss: float) -> dict:
+        from .evaluate import core_ap
+
+        last = self.out / "last.safetensors"
+        m = copy.deepcopy(net).cpu().eval()
+        export_mod.export(m, last, "F32")
+        car = core_ap(last, root, frames, self.out / "eval")
+        row = [epoch, f"{epoch_s:.1f}", f"{val_loss:.5f}"] + [f"{car['ap'][k]:.4f}" for k in ("0.5", "1.0", "2.0", "4.0")]
+        row += [f"{car['map']:.4f}", car["num_pred"]]
+        with open(self.csv, "a") as f:
+            f.write(",".join(str(v) for v in row) + "\n")
+        if car["map"] > self.map:
+            self.epoch, self.map = epoch, car["map"]
+            shutil.copyfile(last, self.path)
+            (self.out / "best.json").write_text(json.dumps({"epoch": epoch, "map": car["map"], "ap": car["ap"],
+                                                            "num_pred": car["num_pred"]}, indent=1))
+        return car
+
+
 def param_digest(net) -> str:
     """SHA-256 of every parameter's bytes (DDP ranks must agree after each step)."""
     h = hashlib.sha256()
@@ -201,6 +240,9 @@ def main(argv=None) -> None:
     ap.add_argument("--resume", action="store_true")
     ap.add_argument("--export", type=Path, default=None)
     ap.add_argument("--export-dtype", default="F32", choices=["F32", "F16"])
+    ap.add_argument("--val-ap", action="store_true",
+                    help="after every epoch, the val car AP by the Rust core (target/release/kpbev) into "
+                         "val.csv; best.safetensors keeps the epoch of the best mAP, and --export ships it")
     a = ap.parse_args(argv)
 
     from tqdm import tqdm
@@ -222,6 +264,8 @@ def main(argv=None) -> None:
             raise SystemExit("the Astyx dataset is absent (set KPBEV_DATASETS or pass --astyx)")
     elif a.dataroot is None:
         raise SystemExit("--dataset nuscenes needs --dataroot DIR")
+    if a.val_ap and a.dataset != "astyx":
+        raise SystemExit("--val-ap evaluates on Astyx only (kpbev eval --astyx)")
     a.out.mkdir(parents=True, exist_ok=True)
     ckpt_path = a.out / "checkpoint.pt"
 
@@ -270,6 +314,7 @@ def main(argv=None) -> None:
     writer = csv.writer(log)
     if new_log and rank == 0:
         writer.writerow(["epoch", "step", "loss", "cls", "reg", "lr", "elapsed_s", "val_loss"])
+    best = ValBest(a.out, a.resume) if a.val_ap and rank == 0 else None
     t_start = time.time()
     sync = []  # under DDP, per step: this rank's samples, its loss and its parameters' digest
     for epoch in range(start_epoch, a.epochs):
@@ -307,7 +352,11 @@ def main(argv=None) -> None:
             val = evaluate_loss(net, cfg, val_data, a.batch, device, a.val_limit or None)
             writer.writerow([epoch, "end", "", "", "", "", f"{time.time() - t_start:.1f}", f"{val:.5f}"])
             log.flush()
-            print(f"epoch {epoch}: {epoch_s:.1f} s for {steps_per_epoch} steps, val loss {val:.4f}", flush=True)
+            msg = f"epoch {epoch}: {epoch_s:.1f} s for {steps_per_epoch} steps, val loss {val:.4f}"
+            if best is not None:
+                car = best.update(net, epoch, root, a.val_frames, epoch_s, val)
+                msg += f", val car AP4.0 {car['ap']['4.0']:.4f} mAP {car['map']:.4f} (best {best.map:.4f} at {best.epoch})"
+            print(msg, flush=True)
             torch.save({"model": net.state_dict(), "optim": opt.state_dict(), "sched": sched.state_dict(),
                         "epoch": epoch, "config": cfg.to_json(), "epoch_s": epoch_s}, ckpt_path)
             (a.out / "summary.json").write_text(json.dumps(
@@ -319,9 +368,13 @@ def main(argv=None) -> None:
     if world > 1:
         (a.out / f"sync.rank{rank}.json").write_text(json.dumps(sync, indent=1))
     if rank == 0 and a.export:
-        net.eval()
-        export_mod.export(net.cpu(), a.export, a.export_dtype)
-        print(f"exported {a.export}")
+        if best is not None and best.path.exists():
+            shutil.copyfile(best.path, a.export)
+            print(f"exported {a.export} (epoch {best.epoch}, val car mAP {best.map:.4f})")
+        else:
+            net.eval()
+            export_mod.export(net.cpu(), a.export, a.export_dtype)
+            print(f"exported {a.export}")
     if world > 1:
         torch.distributed.destroy_process_group()
 

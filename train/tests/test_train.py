@@ -87,3 +87,26 @@ def test_training_is_deterministic_on_the_cpu(astyx_root):
     (l1, p1), (l2, p2) = run(), run()
     assert l1 == l2
     assert all(torch.equal(a, b) for a, b in zip(p1, p2))
+
+
+def test_fast_step_keeps_the_losses(repo, astyx_root, tmp_path):
+    """Issue 14's faster step (sparse KPConv sums, the anchor-only stem backward, top-k
+    neighbours, an NCHW scatter) computes what the old path did: the first loss within 1e-4 and the
+    first 20 losses of a fixed seed within 1e-3 relative of the old path's (recorded in
+    tests/data/old-path-losses.json). Summation order differs, and AdamW turns the rounding of
+    tiny gradients into full-size steps, so the curves drift apart slowly: measured 1.3e-4
+    (pointpillars-ss) and 6.2e-4 (kppillarsbev-ms) at most."""
+    import csv
+    import json
+
+    from kpbev_train import train
+
+    ref = json.loads((repo / "train" / "tests" / "data" / "old-path-losses.json").read_text())
+    for name, want in ref["losses"].items():
+        out = tmp_path / name
+        train.main(["--preset", name, "--astyx", str(astyx_root), "--out", str(out), *ref["args"]])
+        got = [float(r["loss"]) for r in csv.DictReader(open(out / "log.csv")) if r["step"] != "end"]
+        assert len(got) == len(want) == 20
+        assert math.isclose(got[0], want[0], rel_tol=1e-4), (name, got[0], want[0])
+        worst = max(abs(g - w) / abs(w) for g, w in zip(got, want))
+        assert worst < 1e-3, (name, worst, got, want)

@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# Trains Astyx presets (compact backbone) one after another, each in a resumable run folder
+# $KPBEV_RUNS/<preset>-s<seed> (default ~/kpbev-runs, outside the checkout), at nice 19 so that
+# builds keep the CPU, with the val car AP of every epoch measured by the Rust core
+# (target/release/kpbev, built first) and the best epoch kept as best.safetensors.
+# A finished run (summary.json: epochs_done == epochs) is skipped, an interrupted one resumes
+# from its last epoch's checkpoint. Start one queue per core for two runs side by side.
+# Usage: bash train/astyx-queue.sh [--epochs N] [--threads T] PRESET:SEED ...
+#   e.g. nohup bash train/astyx-queue.sh --epochs 60 kpbev-ms:0 kpbev-ss:0 > ~/kpbev-runs/q1.log 2>&1 &
+set -euo pipefail
+
+cd "$(dirname "${BASH_SOURCE[0]}")"
+RUNS="${KPBEV_RUNS:-$HOME/kpbev-runs}"
+EPOCHS=60
+THREADS=1
+while [[ $# -gt 0 ]]; do
+    case "$1" in
+        --epochs) EPOCHS="$2"; shift 2 ;;
+        --threads) THREADS="$2"; shift 2 ;;
+        *) break ;;
+    esac
+done
+[[ -x ../target/release/kpbev ]] || { echo "astyx-queue: build the CLI first: cargo build --release -p kpbev" >&2; exit 2; }
+mkdir -p "$RUNS"
+for job in "$@"; do
+    preset="${job%%:*}"
+    seed="${job##*:}"
+    out="$RUNS/$preset-s$seed"
+    if [[ -f "$out/summary.json" ]] && ../.venv/bin/python -c "import json,sys; s=json.load(open(sys.argv[1])); sys.exit(s['epochs_done'] < s['epochs'])" "$out/summary.json"; then
+        echo "astyx-queue: $out is done"
+        continue
+    fi
+    echo "astyx-queue: $preset seed $seed -> $out ($(date -u +%FT%TZ))"
+    nice -n 19 ../.venv/bin/python -m kpbev_train.train --preset "$preset" --compact --epochs "$EPOCHS" \
+        --batch 4 --lr 2e-3 --threads "$THREADS" --val-limit 20 --val-ap --seed "$seed" \
+        --out "$out" --resume --export "$out/$preset.safetensors"
+done
+echo "astyx-queue: all done ($(date -u +%FT%TZ))"
