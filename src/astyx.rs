@@ -4,7 +4,20 @@
 use std::fmt;
 use std::path::{Path, PathBuf};
 
-use kpbev_core::RadarPoint;
+use kpbev_core::{Capacities, RadarPoint};
+
+/// Capacities for Astyx frames: one radar, one sweep a frame (a frame has up to ~10,000
+/// points), 500 boxes. What every host tool that runs Astyx frames uses.
+pub const CAPACITIES: Capacities =
+    Capacities { max_sensors: 1, sweeps_per_sensor: 1, max_points_per_sweep: 16_384, max_detections: 500 };
+
+/// The Astyx grid extent `[x_min, x_max, y_min, y_max]` in metres (SPEC 2; the preset's grid).
+pub const EXTENT: [f32; 4] = [0.0, 96.0, -48.0, 48.0];
+
+/// Half the horizontal field of view of the radar_6455 sensor (degrees), drawn in the
+/// pictures. The dataset states none; measured on its 400 frames: 98 % of the points lie
+/// within ±60° of +x (6.6 % beyond ±55°, 0.4 % beyond ±65°).
+pub const HALF_FOV_DEG: f32 = 60.0;
 
 /// A reader error: the file and what is wrong.
 #[derive(Debug)]
@@ -69,6 +82,25 @@ pub fn parse_points(text: &str) -> Result<Vec<RadarPoint>, String> {
     Ok(pts)
 }
 
+/// The frame ids present in `root/radar_6455` (files named `NNNNNN.txt`), ascending.
+/// Fails when the folder cannot be read; other file names are ignored.
+pub fn frame_ids(root: &Path) -> Result<Vec<u32>, ReadError> {
+    let dir = root.join("radar_6455");
+    let entries = std::fs::read_dir(&dir).map_err(|e| err(&dir, e.to_string()))?;
+    let mut ids = Vec::new();
+    for e in entries {
+        let name = e.map_err(|e| err(&dir, e.to_string()))?.file_name();
+        let Some(stem) = name.to_str().and_then(|n| n.strip_suffix(".txt")) else { continue };
+        if stem.len() == 6 && stem.bytes().all(|b| b.is_ascii_digit()) {
+            if let Ok(id) = stem.parse() {
+                ids.push(id);
+            }
+        }
+    }
+    ids.sort_unstable();
+    Ok(ids)
+}
+
 /// The labelled objects of frame `id`.
 pub fn read_objects(root: &Path, id: u32) -> Result<Vec<Object>, ReadError> {
     let path = root.join("groundtruth_obj3d").join(format!("{id:06}.json"));
@@ -115,4 +147,29 @@ pub fn default_root() -> Option<PathBuf> {
     cands.push(PathBuf::from("../shared/datasets/astyx-hires2019"));
     cands.push(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/datasets/astyx-hires2019"));
     cands.into_iter().find(|p| p.join("radar_6455").is_dir())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use kpbev_core::{Config, GridKind, Preset, Size};
+
+    #[test]
+    fn extent_is_the_presets_grid() {
+        let g = Config::preset(Preset::KpbevMs, GridKind::Astyx, Size::Paper).grid;
+        assert_eq!(EXTENT, [g.x_min, g.x_max, g.y_min, g.y_max]);
+    }
+
+    #[test]
+    fn frame_ids_lists_six_digit_txt_files_in_order() {
+        let root = std::env::temp_dir().join(format!("kpbev-astyx-ids-{}", std::process::id()));
+        let dir = root.join("radar_6455");
+        std::fs::create_dir_all(&dir).unwrap();
+        for n in ["000007.txt", "000002.txt", "notes.txt", "12.txt", "000003.json"] {
+            std::fs::write(dir.join(n), "").unwrap();
+        }
+        assert_eq!(frame_ids(&root).unwrap(), [2, 7]);
+        std::fs::remove_dir_all(&root).unwrap();
+        assert!(frame_ids(&root).unwrap_err().to_string().contains("radar_6455"));
+    }
 }

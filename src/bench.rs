@@ -87,9 +87,7 @@ impl Input {
                 Ok(RigFrame { timestamp_us: 0, sweeps: vec![sweep] })
             })
             .collect::<Result<_, String>>()?;
-        let caps =
-            Capacities { max_sensors: 1, sweeps_per_sensor: 1, max_points_per_sweep: 16_384, max_detections: 500 };
-        Ok(Input { frames, caps })
+        Ok(Input { frames, caps: astyx::CAPACITIES })
     }
 
     /// nuScenes radar files of `dir` as 5 radars × 5 sweeps, frames `ids` (`nuscenes::rig`).

@@ -1,5 +1,5 @@
-//! A small RGB raster with lines, rectangles and a 3x5 pixel font, and PNG encoding: what the
-//! PR-curve plot and the BEV renderer draw with.
+//! A small RGB raster with lines, rectangles, a 3x5 pixel font (scaled by whole pixels, plain
+//! or on a box) and PNG encoding: what the PR-curve plot and the BEV renderer draw with.
 
 /// An RGB colour.
 pub type Rgb = [u8; 3];
@@ -63,6 +63,37 @@ impl Canvas {
         }
     }
 
+    /// A rectangle's outline, `width` pixels thick, inside (x, y, w, h).
+    pub fn frame(&mut self, x: i64, y: i64, w: i64, h: i64, width: i64, c: Rgb) {
+        self.rect(x, y, w, width, c);
+        self.rect(x, y + h - width, w, width, c);
+        self.rect(x, y, width, h, c);
+        self.rect(x + w - width, y, width, h, c);
+    }
+
+    /// A dashed line: `dash` pixels drawn, `dash` skipped, `width` thick.
+    pub fn dashed(&mut self, a: (i64, i64), b: (i64, i64), width: i64, dash: i64, c: Rgb) {
+        let (dx, dy) = ((b.0 - a.0) as f32, (b.1 - a.1) as f32);
+        let len = (dx * dx + dy * dy).sqrt().max(1.0);
+        let steps = (len / dash.max(1) as f32).ceil() as i64;
+        for i in (0..steps).step_by(2) {
+            let t0 = i as f32 / steps as f32;
+            let t1 = ((i + 1) as f32 / steps as f32).min(1.0);
+            let p = (a.0 + (dx * t0).round() as i64, a.1 + (dy * t0).round() as i64);
+            let q = (a.0 + (dx * t1).round() as i64, a.1 + (dy * t1).round() as i64);
+            self.line(p, q, width, c);
+        }
+    }
+
+    /// Copies `src` with its top-left at (x, y) (clipped).
+    pub fn blit(&mut self, src: &Canvas, x: i64, y: i64) {
+        for sy in 0..src.height {
+            for sx in 0..src.width {
+                self.set(x + sx as i64, y + sy as i64, src.get(sx, sy));
+            }
+        }
+    }
+
     /// Text in the 3x5 font, `scale` pixels per font pixel, top-left at (x, y).
     pub fn text(&mut self, x: i64, y: i64, s: &str, scale: i64, c: Rgb) {
         for (k, ch) in s.chars().enumerate() {
@@ -76,6 +107,27 @@ impl Canvas {
                 }
             }
         }
+    }
+}
+
+/// Width in pixels of `s` in the 3x5 font at `scale` (no trailing gap).
+pub fn text_width(s: &str, scale: i64) -> i64 {
+    (s.chars().count() as i64 * 4 - 1).max(0) * scale
+}
+
+/// Height in pixels of one line of the font at `scale`.
+pub fn text_height(scale: i64) -> i64 {
+    5 * scale
+}
+
+impl Canvas {
+    /// Text on a filled box with `pad` pixels around it; returns the box's width and height.
+    #[allow(clippy::too_many_arguments)]
+    pub fn text_box(&mut self, x: i64, y: i64, s: &str, scale: i64, fg: Rgb, bg: Rgb, pad: i64) -> (i64, i64) {
+        let (w, h) = (text_width(s, scale) + 2 * pad, text_height(scale) + 2 * pad);
+        self.rect(x, y, w, h, bg);
+        self.text(x + pad, y + pad, s, scale, fg);
+        (w, h)
     }
 }
 
@@ -122,6 +174,20 @@ fn glyph(c: char) -> [u8; 5] {
         '.' => [0, 0, 0, 0, 2],
         ':' => [0, 2, 0, 2, 0],
         '-' => [0, 0, 7, 0, 0],
+        '+' => [0, 2, 7, 2, 0],
+        '=' => [0, 7, 0, 7, 0],
+        '>' => [4, 2, 1, 2, 4],
+        '<' => [1, 2, 4, 2, 1],
+        '|' => [2, 2, 2, 2, 2],
+        '/' => [1, 1, 2, 4, 4],
+        '(' => [1, 2, 2, 2, 1],
+        ')' => [4, 2, 2, 2, 4],
+        ',' => [0, 0, 0, 2, 4],
+        '%' => [5, 1, 2, 4, 5],
+        '#' => [5, 7, 5, 7, 5],
+        '\'' => [2, 2, 0, 0, 0],
+        '°' => [2, 5, 2, 0, 0],
+        '±' => [2, 7, 2, 0, 7],
         _ => [0; 5],
     }
 }

@@ -1,22 +1,30 @@
 //! `kpbev demo`: the main job in one command. Runs a model over the 80 Astyx validation frames
-//! (000320–000399) and prints a summary (frames, boxes, latency per stage). Uses the shipped
-//! model `models/astyx-kpbev-ms.safetensors` when present; otherwise a random-weight model,
-//! and says so loudly.
+//! (000320–000399) and prints a summary (frames, boxes, car AP, latency per stage); writes a
+//! BEV picture of the first frame, the PR curves of the evaluation and a contact sheet of six
+//! frames. Uses the shipped model `models/astyx-kpbev-ms.safetensors` when present; otherwise
+//! a random-weight model, and says so loudly.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use kpbev_core::{arena_bytes, Capacities, Clock, Detection, Detector, GridKind, Pose, Preset, Size, StageTimes};
+use kpbev_core::{arena_bytes, Clock, Detection, Detector, GridKind, Pose, Preset, Size, StageTimes};
 
 use crate::astyx;
 use crate::canvas::encode_png;
-use crate::eval::{evaluate_with, EvalConfig, Submission};
+use crate::eval::{evaluate_with, EvalConfig, Report, Submission};
 use crate::model_file::{new_random_model, preset_config, Dtype};
-use crate::render::{render, DrawBox, Scene};
+use crate::progress::Progress;
+use crate::render::{contact_sheet, render, DrawBox, Scene};
 use crate::results::{astyx_ground_truth, astyx_token, to_box};
 
 /// Astyx validation frames (the split of `models/README.md`).
 pub const VAL_FRAMES: std::ops::Range<u32> = 320..400;
+
+/// The score threshold of the demo's pictures (the README's picture uses the same).
+pub const MIN_SCORE: f32 = 0.2;
+
+/// Thumbnails on the contact sheet: rows × columns.
+pub const SHEET: (usize, usize) = (2, 3);
 
 /// A monotonic clock for the core's stage timings.
 pub struct Mono(pub Instant);
@@ -41,8 +49,11 @@ pub struct Summary {
     pub detections: Vec<(u32, Vec<Detection>)>,
     /// Car AP at 0.5 / 1 / 2 / 4 m and mAP on these frames (Astyx labels, within the grid).
     pub car_ap: [f64; 5],
-    /// The rendered BEV picture of the first frame.
+    /// The pictures written: the BEV picture of the first frame, the PR curves, the contact
+    /// sheet (each when written).
     pub png: Option<PathBuf>,
+    pub pr_png: Option<PathBuf>,
+    pub sheet_png: Option<PathBuf>,
 }
 
 /// The `p` quantile of `v` (nearest rank; sorts `v`).
@@ -67,23 +78,23 @@ pub fn demo_model(models_dir: &Path) -> Result<(String, Vec<u8>, bool), String> 
     Ok(("kpbev-ms (compact) with RANDOM weights".into(), bytes, true))
 }
 
-/// Runs the demo over `frames` of the Astyx dataset at `root`; writes the BEV picture of
-/// the first frame into `out_dir` when given.
+/// Runs the demo over `frames` of the Astyx dataset at `root`; writes its pictures into
+/// `out_dir` when given. `progress` counts the frames.
 pub fn run(
     root: &Path,
     models_dir: &Path,
     frames: std::ops::Range<u32>,
     out_dir: Option<&Path>,
+    progress: &Progress,
 ) -> Result<Summary, String> {
     let (name, model, random) = demo_model(models_dir)?;
-    let caps = Capacities { max_sensors: 1, sweeps_per_sensor: 1, max_points_per_sweep: 16_384, max_detections: 500 };
+    let caps = astyx::CAPACITIES;
     let need = arena_bytes(&model, &caps).map_err(|e| format!("{name}: {e}"))?;
     let mut arena = vec![0u8; need];
     let clock = Mono(Instant::now());
     let mut det = Detector::new(&model, &caps, &mut arena).map_err(|e| format!("{name}: {e}"))?;
     det.set_clock(&clock);
     let mut out = vec![Detection::default(); caps.max_detections as usize];
-    let mut totals = Vec::new();
     let mut stages: Vec<StageTimes> = Vec::new();
     let mut detections = Vec::new();
     let mut boxes = 0;
@@ -93,34 +104,95 @@ pub fn run(
         det.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, &pts).map_err(|e| format!("frame {id:06}: {e}"))?;
         let n = det.detect(0, &Pose::IDENTITY, &mut out).map_err(|e| format!("frame {id:06}: {e}"))?;
         boxes += n;
-        let t = *det.stage_times();
-        totals.push(t.total_ns as f64 / 1e6);
-        stages.push(t);
+        stages.push(*det.stage_times());
         detections.push((id, out[..n].to_vec()));
+        progress.inc();
     }
-    let extent = {
-        let g = det.config().grid;
-        [g.x_min, g.x_max, g.y_min, g.y_max]
-    };
+    progress.finish();
     let grid = det.config().grid;
+    let extent = [grid.x_min, grid.x_max, grid.y_min, grid.y_max];
     let ids: Vec<u32> = detections.iter().map(|(id, _)| *id).collect();
-    let car_ap = car_ap(root, &ids, &detections, extent)?;
-    let png = match (detections.first(), out_dir) {
-        (Some((id, dets)), Some(dir)) => {
-            std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-            let pts = astyx::read_points(root, *id).map_err(|e| e.to_string())?;
-            let gt = astyx_draw_boxes(root, *id)?;
-            let preds: Vec<(DrawBox, f32)> = dets.iter().take(40).map(|d| (DrawBox::from(d), d.score)).collect();
-            let scene =
-                Scene { grid, points: &pts, ground_truth: &gt, predictions: &preds, anchor_scales: 0, scale: 8.0 };
-            let path = dir.join(format!("bev-{id:06}.png"));
-            let bytes = encode_png(&render(&scene))?;
-            std::fs::write(&path, bytes).map_err(|e| format!("{}: {e}", path.display()))?;
-            Some(path)
+    let report = car_report(root, &ids, &detections, extent)?;
+    let car_ap = car_ap(&report);
+    let mut s = summarise(name.clone(), random, boxes, &stages, need, Vec::new(), car_ap, None);
+    if let (Some(dir), false) = (out_dir, detections.is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        let model_label = model_label(&name, random);
+        // One frame in full.
+        let (id, dets) = &detections[0];
+        let f = frame_draw(root, *id, dets)?;
+        let scene = f.scene(grid, &model_label, 8.0);
+        let path = dir.join(format!("bev-{id:06}.png"));
+        write(&path, &encode_png(&render(&scene))?)?;
+        s.png = Some(path);
+        // The PR curves of the evaluation.
+        let path = dir.join("pr-curves.png");
+        crate::eval::plot::write_png(&report, &path)?;
+        s.pr_png = Some(path);
+        // A contact sheet of frames spread over the run.
+        let n = SHEET.0 * SHEET.1;
+        let picks: Vec<usize> = if detections.len() <= n {
+            (0..detections.len()).collect()
+        } else {
+            (0..n).map(|k| k * (detections.len() - 1) / (n - 1)).collect()
+        };
+        let frames: Vec<FrameDraw> =
+            picks.iter().map(|&k| frame_draw(root, detections[k].0, &detections[k].1)).collect::<Result<_, _>>()?;
+        let scenes: Vec<Scene> = frames.iter().map(|f| f.scene(grid, &model_label, 3.0)).collect();
+        let heading = format!("kpbev demo: astyx frames, {} of {} | model {model_label}", scenes.len(), ids.len());
+        let path = dir.join("contact-sheet.png");
+        write(&path, &encode_png(&contact_sheet(&scenes, SHEET.1, &heading))?)?;
+        s.sheet_png = Some(path);
+    }
+    s.detections = detections;
+    Ok(s)
+}
+
+fn write(path: &Path, bytes: &[u8]) -> Result<(), String> {
+    std::fs::write(path, bytes).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// The model's file name for titles (or what the random model is).
+fn model_label(name: &str, random: bool) -> String {
+    if random {
+        return "random kpbev-ms (compact)".into();
+    }
+    Path::new(name).file_name().map_or(name.to_string(), |f| f.to_string_lossy().into_owned())
+}
+
+/// One Astyx frame's points, labels and predictions, ready to draw.
+struct FrameDraw {
+    id: u32,
+    points: Vec<kpbev_core::RadarPoint>,
+    gt: Vec<DrawBox>,
+    preds: Vec<(DrawBox, f32)>,
+}
+
+fn frame_draw(root: &Path, id: u32, dets: &[Detection]) -> Result<FrameDraw, String> {
+    Ok(FrameDraw {
+        id,
+        points: astyx::read_points(root, id).map_err(|e| e.to_string())?,
+        gt: astyx_draw_boxes(root, id)?,
+        preds: dets.iter().map(|d| (DrawBox::from(d), d.score)).collect(),
+    })
+}
+
+impl FrameDraw {
+    fn scene(&self, grid: kpbev_core::model::config::Grid, model: &str, scale: f32) -> Scene<'_> {
+        Scene {
+            grid,
+            points: &self.points,
+            ground_truth: &self.gt,
+            predictions: &self.preds,
+            min_score: MIN_SCORE,
+            all_scores: false,
+            anchor_scales: 0,
+            scale,
+            frame: format!("astyx frame {:06}", self.id),
+            model: Some(model.to_string()),
+            half_fov_deg: Some(astyx::HALF_FOV_DEG),
         }
-        _ => None,
-    };
-    Ok(summarise(name, random, boxes, &stages, need, detections, car_ap, png))
+    }
 }
 
 /// Latency percentiles and per-stage medians of a run.
@@ -165,12 +237,15 @@ fn summarise(
         detections,
         car_ap,
         png,
+        pr_png: None,
+        sheet_png: None,
     }
 }
 
 /// The demo without the Astyx data: a simulated nuScenes-format sequence (`kpbev sim`, one
 /// scene, seed 0) through a nuScenes-grid model, car AP against the simulated ground truth.
-pub fn run_simulated(out_dir: &Path) -> Result<Summary, String> {
+/// Writes the PR curves into `out_dir`.
+pub fn run_simulated(out_dir: &Path, progress: &Progress) -> Result<Summary, String> {
     let data = out_dir.join("sim");
     crate::sim::simulate(&data, 1, 0)?;
     let nusc = crate::nuscenes_run::open(&data, "v1.0-mini")?;
@@ -190,17 +265,30 @@ pub fn run_simulated(out_dir: &Path) -> Result<Summary, String> {
     let tokens: Vec<String> = pred.results.iter().map(|(t, _)| t.clone()).collect();
     let gt = crate::nuscenes_run::ground_truth(&nusc, &tokens)?;
     let r = crate::eval::evaluate(&gt, &pred, false);
-    let ap = [r.ap("car", 0.5), r.ap("car", 1.0), r.ap("car", 2.0), r.ap("car", 4.0), r.map("car")];
-    Ok(summarise(format!("{name} on a simulated scene"), random, pred.num_boxes(), &times, need, Vec::new(), ap, None))
+    progress.finish();
+    let pr = out_dir.join("pr-curves.png");
+    crate::eval::plot::write_png(&r, &pr)?;
+    let mut s = summarise(
+        format!("{name} on a simulated scene"),
+        random,
+        pred.num_boxes(),
+        &times,
+        need,
+        Vec::new(),
+        car_ap(&r),
+        None,
+    );
+    s.pr_png = Some(pr);
+    Ok(s)
 }
 
-/// Car AP of `detections` against the Astyx labels of the same frames.
-fn car_ap(
+/// The evaluation of `detections` against the Astyx labels of the same frames (car).
+fn car_report(
     root: &Path,
     ids: &[u32],
     detections: &[(u32, Vec<Detection>)],
     extent: [f32; 4],
-) -> Result<[f64; 5], String> {
+) -> Result<Report, String> {
     let mut gt = Submission::default();
     let mut pred = Submission::default();
     for (&id, (_, dets)) in ids.iter().zip(detections) {
@@ -210,8 +298,12 @@ fn car_ap(
         pred.add_boxes(&token, dets.iter().map(|d| to_box(&token, d, "car", &Pose::IDENTITY)).collect());
     }
     let cfg = EvalConfig { class_range: None, drop_empty: false, ..EvalConfig::detection_cvpr_2019(true) };
-    let r = evaluate_with(&gt, &pred, &cfg);
-    Ok([r.ap("car", 0.5), r.ap("car", 1.0), r.ap("car", 2.0), r.ap("car", 4.0), r.map("car")])
+    Ok(evaluate_with(&gt, &pred, &cfg))
+}
+
+/// Car AP at 0.5 / 1 / 2 / 4 m and mAP of a report.
+fn car_ap(r: &Report) -> [f64; 5] {
+    [r.ap("car", 0.5), r.ap("car", 1.0), r.ap("car", 2.0), r.ap("car", 4.0), r.map("car")]
 }
 
 /// The labelled objects of an Astyx frame, as boxes to draw.
@@ -234,7 +326,7 @@ pub fn predict_frame(
     model: &[u8],
     pts: &[kpbev_core::RadarPoint],
 ) -> Result<(kpbev_core::model::config::Grid, Vec<(DrawBox, f32)>), String> {
-    let caps = Capacities { max_sensors: 1, sweeps_per_sensor: 1, max_points_per_sweep: 16_384, max_detections: 500 };
+    let caps = astyx::CAPACITIES;
     let mut arena = vec![0u8; arena_bytes(model, &caps).map_err(|e| e.to_string())?];
     let mut det = Detector::new(model, &caps, &mut arena).map_err(|e| e.to_string())?;
     det.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, pts).map_err(|e| e.to_string())?;
@@ -265,6 +357,12 @@ pub fn format(s: &Summary) -> String {
     }
     if let Some(p) = &s.png {
         t.push_str(&format!("picture      {}\n", p.display()));
+    }
+    if let Some(p) = &s.pr_png {
+        t.push_str(&format!("pr curves    {}\n", p.display()));
+    }
+    if let Some(p) = &s.sheet_png {
+        t.push_str(&format!("frames sheet {}\n", p.display()));
     }
     t
 }

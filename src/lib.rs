@@ -14,6 +14,7 @@ pub mod nuscenes;
 pub mod nuscenes_run;
 pub mod pcd;
 pub mod peak;
+pub mod progress;
 pub mod render;
 pub mod results;
 pub mod rng;

@@ -22,6 +22,12 @@ pub fn class_height(name: &str) -> f64 {
     }
 }
 
+/// The name of class `id` of a model's config; an id outside its classes is an error (never
+/// a silent default).
+pub fn class_name(cfg: &kpbev_core::Config, id: u32) -> Result<&str, String> {
+    cfg.class_name(id).ok_or_else(|| format!("class id {id} is not one of the model's {} classes", cfg.num_classes))
+}
+
 /// A unit quaternion `[w, x, y, z]` for a rotation by `yaw` about z.
 pub fn yaw_quat(yaw: f64) -> [f64; 4] {
     [(yaw / 2.0).cos(), 0.0, 0.0, (yaw / 2.0).sin()]
@@ -79,4 +85,18 @@ pub fn astyx_ground_truth(root: &Path, frames: std::ops::Range<u32>, extent: [f3
         gt.add_boxes(&token, boxes);
     }
     Ok(gt)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use kpbev_core::{Config, GridKind, Preset, Size};
+
+    #[test]
+    fn unknown_class_id_is_an_error() {
+        let cfg = Config::preset(Preset::KpbevMs, GridKind::Astyx, Size::Compact);
+        assert_eq!(class_name(&cfg, 0).unwrap(), "car");
+        let e = class_name(&cfg, 1).unwrap_err();
+        assert!(e.contains("class id 1") && e.contains("1 classes"), "{e}");
+    }
 }

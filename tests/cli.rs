@@ -1,10 +1,30 @@
 //! Every `kpbev` command, run as a user would, on real data (Astyx frames from
 //! ../shared/datasets; nuScenes-format data from `kpbev sim`).
 
+use std::io::Read;
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, Stdio};
 
-use crate::common::astyx_root;
+/// The Astyx root; absent data fails the test under CI (env CI set) and skips it, saying
+/// why, elsewhere.
+fn astyx_root() -> Option<PathBuf> {
+    let r = crate::common::astyx_root();
+    if r.is_none() && std::env::var_os("CI").is_some() {
+        panic!("CI is set but ../shared/datasets/astyx-hires2019 is absent");
+    }
+    r
+}
+
+/// Width, height and RGB bytes of a PNG file.
+fn decode_png(path: &Path) -> (usize, usize, Vec<u8>) {
+    let dec = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(path).unwrap()));
+    let mut reader = dec.read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    assert_eq!(info.color_type, png::ColorType::Rgb);
+    buf.truncate(info.buffer_size());
+    (info.width as usize, info.height as usize, buf)
+}
 
 fn kpbev(args: &[&str]) -> (bool, String, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_kpbev")).args(args).output().expect("run kpbev");
@@ -68,6 +88,82 @@ fn model_new_and_info() {
     assert!(!ok && err.contains("bad.safetensors"), "{err}");
     let (ok, _, err) = kpbev(&["model", "new", "--preset", "nope", "--grid", "astyx", "--out", s(&d.join("x"))]);
     assert!(!ok && err.contains("unknown preset"), "{err}");
+    // --quiet: no chatter, the file still written.
+    let q = d.join("q.safetensors");
+    let (ok, _, err) =
+        kpbev(&["--quiet", "model", "new", "--preset", "pointpillars-ss", "--grid", "astyx", "--out", s(&q)]);
+    assert!(ok && err.is_empty() && q.is_file(), "{err}");
+}
+
+/// `kpbev model info F | head -1`: a reader that goes away ends the command quietly.
+#[test]
+fn closed_pipe_is_a_quiet_exit() {
+    let m = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/model-v1.safetensors");
+    for read_first_line in [false, true] {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_kpbev"))
+            .args(["model", "info", m])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("run kpbev");
+        let mut stdout = child.stdout.take().unwrap();
+        if read_first_line {
+            let mut b = [0u8; 1];
+            while stdout.read(&mut b).unwrap() == 1 && b[0] != b'\n' {}
+        }
+        drop(stdout);
+        let out = child.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!err.contains("panicked") && !err.contains("Broken pipe"), "{err}");
+        assert_ne!(out.status.code(), Some(101), "{err}");
+    }
+}
+
+/// Every subcommand's --help shows an example.
+#[test]
+fn help_has_examples() {
+    for cmd in [
+        &["demo"][..],
+        &["detect"],
+        &["eval"],
+        &["bench"],
+        &["render"],
+        &["sim"],
+        &["model", "new"],
+        &["model", "info"],
+    ] {
+        let mut args = cmd.to_vec();
+        args.push("--help");
+        let (ok, out, err) = kpbev(&args);
+        assert!(ok && out.contains("Example:\n  kpbev "), "{cmd:?}: {out}{err}");
+    }
+}
+
+/// `kpbev detect --astyx DIR` without --frames runs every frame of the folder.
+#[test]
+fn detect_without_frames_runs_the_whole_folder() {
+    let Some(root) = astyx_root() else { return };
+    let d = scratch("detect-all");
+    let fake = d.join("astyx");
+    std::fs::create_dir_all(fake.join("radar_6455")).unwrap();
+    for id in ["000320", "000321", "000399"] {
+        let f = format!("{id}.txt");
+        std::fs::copy(root.join("radar_6455").join(&f), fake.join("radar_6455").join(&f)).unwrap();
+    }
+    std::fs::write(fake.join("radar_6455/README"), "not a frame").unwrap();
+    let m = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/model-v1.safetensors");
+    let pred = d.join("pred.json");
+    let (ok, out, err) = kpbev(&["detect", "--model", m, "--astyx", s(&fake), "--out", s(&pred)]);
+    assert!(ok, "{err}");
+    let frames: Vec<&str> = out.lines().filter(|l| l.starts_with("frame ")).map(|l| &l[6..12]).collect();
+    assert_eq!(frames, ["000320", "000321", "000399"], "{out}");
+    let sub = kpbev::eval::Submission::load(&pred).unwrap();
+    assert_eq!(sub.results.iter().map(|(t, _)| t.as_str()).collect::<Vec<_>>(), ["000320", "000321", "000399"]);
+    // An empty folder is an error that names it.
+    let empty = d.join("empty");
+    std::fs::create_dir_all(empty.join("radar_6455")).unwrap();
+    let (ok, _, err) = kpbev(&["detect", "--model", m, "--astyx", s(&empty)]);
+    assert!(!ok && err.contains("radar_6455") && err.contains("no frames"), "{err}");
 }
 
 #[test]
@@ -131,7 +227,22 @@ fn detect_eval_render_on_astyx() {
     let (ok, _, err) =
         kpbev(&["render", "--astyx", s(&root), "--frame", "321", "--model", s(&m), "--anchors", "2", "--out", s(&bev)]);
     assert!(ok, "{err}");
-    assert!(std::fs::metadata(&bev).unwrap().len() > 1000);
+    // The layout's size, and a legend that is drawn (dark ink in its rectangle).
+    let grid = kpbev_core::Config::preset(
+        kpbev_core::Preset::PointPillarsSs,
+        kpbev_core::GridKind::Astyx,
+        kpbev_core::Size::Compact,
+    )
+    .grid;
+    let l = kpbev::render::layout(&grid, 8.0);
+    let (w, h, rgb) = decode_png(&bev);
+    assert_eq!((w, h), (l.width, l.height));
+    let r = l.legend;
+    let dark = (r.y..r.y + r.h)
+        .flat_map(|y| (r.x..r.x + r.w).map(move |x| (x as usize, y as usize)))
+        .filter(|&(x, y)| rgb[(y * w + x) * 3..(y * w + x) * 3 + 3].iter().all(|&c| c < 100))
+        .count();
+    assert!(dark > 1000, "legend drawn: {dark} dark pixels");
 }
 
 #[test]
@@ -185,6 +296,14 @@ fn demo_prints_its_summary_and_picture() {
     let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/astyx-kpbev-ms.safetensors");
     assert_eq!(out.contains("RANDOM"), !shipped.exists(), "{out}");
     assert!(d.join("bev-000320.png").is_file());
+    // The PR curves of its evaluation and a contact sheet of its frames (4 frames: 2 rows).
+    for key in ["pr curves", "frames sheet"] {
+        assert!(out.contains(key), "{key} missing in {out}");
+    }
+    let (w, h, _) = decode_png(&d.join("pr-curves.png"));
+    assert!(w >= 300 && h >= 300);
+    let (w, h, _) = decode_png(&d.join("contact-sheet.png"));
+    assert!(w >= 3 * 288 && h >= 2 * 288, "{w}x{h}");
 }
 
 /// `kpbev bench --backend wgpu`: the GPU phases and per-dispatch table on an adapter; a clear

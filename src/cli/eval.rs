@@ -1,0 +1,110 @@
+//! `kpbev eval`: the nuScenes detection AP of a results file against a ground-truth file,
+//! the Astyx labels or a nuScenes-format dataset.
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+use kpbev::eval::{Report, Submission, MAX_BOXES_PER_SAMPLE};
+
+use super::{write, Ctx, Msg};
+
+/// nuScenes detection AP (the devkit's metric) of a results file.
+#[derive(clap::Args)]
+#[command(after_help = "Example:\n  kpbev eval --astyx ../shared/datasets/astyx-hires2019 --pred pred.json \
+--out report.json --png pr.png")]
+pub struct Args {
+    /// Ground truth in the results layout (may carry ego_translation and num_pts).
+    #[arg(long, conflicts_with = "astyx")]
+    gt: Option<PathBuf>,
+    /// Astyx HiRes2019 root: ground truth from its labels (Car -> car, within the grid), for
+    /// the frames the predictions name.
+    #[arg(long)]
+    astyx: Option<PathBuf>,
+    /// nuScenes dataset root: ground truth of the samples the predictions name.
+    #[arg(long, requires = "version", conflicts_with_all = ["gt", "astyx"])]
+    dataroot: Option<PathBuf>,
+    #[arg(long)]
+    version: Option<String>,
+    /// Predictions (results layout).
+    #[arg(long)]
+    pred: PathBuf,
+    /// Skip the range and empty-box filters.
+    #[arg(long)]
+    no_filter: bool,
+    /// REPORT.json to write.
+    #[arg(long, default_value = "report.json")]
+    out: PathBuf,
+    /// PR-curve PNG to write.
+    #[arg(long)]
+    png: Option<PathBuf>,
+}
+
+fn load_pred(a: &Args) -> Result<Submission> {
+    let p = Submission::load(&a.pred).msg()?;
+    p.validate(Some(MAX_BOXES_PER_SAMPLE)).msg().with_context(|| a.pred.display().to_string())?;
+    Ok(p)
+}
+
+pub fn run(a: Args, ctx: &Ctx) -> Result<()> {
+    let report = match (&a.gt, &a.astyx, &a.dataroot) {
+        (Some(gt), None, _) => kpbev::eval::eval_files(gt, &a.pred, a.no_filter, &a.out, a.png.as_deref()).msg()?,
+        (None, Some(root), _) => {
+            let p = load_pred(&a)?;
+            let mut gt = Submission::default();
+            let bar = ctx.progress("eval (Astyx labels)", p.results.len() as u64);
+            for (token, _) in &p.results {
+                let id: u32 = token.parse().with_context(|| {
+                    format!("{}: sample token {token:?} is not an Astyx frame id", a.pred.display())
+                })?;
+                let one = kpbev::results::astyx_ground_truth(root, id..id + 1, kpbev::astyx::EXTENT).msg()?;
+                gt.results.extend(one.results);
+                bar.inc();
+            }
+            bar.finish();
+            let cfg = kpbev::eval::EvalConfig {
+                class_range: None,
+                drop_empty: false,
+                ..kpbev::eval::EvalConfig::detection_cvpr_2019(true)
+            };
+            finish(&a, kpbev::eval::evaluate_with(&gt, &p, &cfg))?
+        }
+        (None, None, Some(dataroot)) => {
+            let nusc = kpbev::nuscenes_run::open(dataroot, a.version.as_deref().unwrap_or_default()).msg()?;
+            let p = load_pred(&a)?;
+            let tokens: Vec<String> = p.results.iter().map(|(t, _)| t.clone()).collect();
+            let gt = kpbev::nuscenes_run::ground_truth(&nusc, &tokens).msg()?;
+            finish(&a, kpbev::eval::evaluate(&gt, &p, a.no_filter))?
+        }
+        _ => bail!("give --gt GT.json, --astyx DIR or --dataroot D --version V"),
+    };
+    ctx.note(format_args!("wrote {}", a.out.display()));
+    print_report(&mut ctx.out(), &report)?;
+    Ok(())
+}
+
+/// Writes REPORT.json and the PR-curve PNG when asked.
+fn finish(a: &Args, r: Report) -> Result<Report> {
+    write(&a.out, r.to_json_pretty() + "\n")?;
+    if let Some(png) = &a.png {
+        kpbev::eval::plot::write_png(&r, png).msg()?;
+    }
+    Ok(r)
+}
+
+fn print_report(out: &mut impl Write, r: &Report) -> std::io::Result<()> {
+    writeln!(out, "{:<22} {:>7} {:>7} {:>7} {:>7} {:>7}", "class", "AP0.5", "AP1.0", "AP2.0", "AP4.0", "mAP")?;
+    for (name, _) in r.classes.iter() {
+        writeln!(
+            out,
+            "{:<22} {:>7.4} {:>7.4} {:>7.4} {:>7.4} {:>7.4}",
+            name,
+            r.ap(name, 0.5),
+            r.ap(name, 1.0),
+            r.ap(name, 2.0),
+            r.ap(name, 4.0),
+            r.map(name)
+        )?;
+    }
+    Ok(())
+}

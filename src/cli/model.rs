@@ -1,0 +1,133 @@
+//! `kpbev model new|info`: a model file with deterministic random weights, or what one holds.
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::{Subcommand, ValueEnum};
+use kpbev::model_file::{config_json, new_random_model, preset_config, Dtype};
+use kpbev_core::{arena_bytes, Capacities, Detector, GridKind, Preset, Size};
+
+use super::{read, write, Ctx, Msg};
+
+/// Model files: make a random-weight one, or describe one.
+#[derive(clap::Args)]
+#[command(
+    after_help = "Example:\n  kpbev model info models/astyx-kpbev-ms.safetensors --sensors 1 --sweeps 1 --points 16384"
+)]
+pub struct Args {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    New(NewArgs),
+    Info(InfoArgs),
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum GridArg {
+    Astyx,
+    Nuscenes,
+}
+
+/// Write a model with deterministic random weights (for tests and demos, not detection).
+#[derive(clap::Args)]
+#[command(
+    after_help = "Example:\n  kpbev model new --preset kpbev-ms --grid astyx --compact --seed 1 --out m.safetensors"
+)]
+struct NewArgs {
+    #[arg(long)]
+    preset: String,
+    #[arg(long, value_enum)]
+    grid: GridArg,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Basic-block backbone instead of the paper's bottlenecks.
+    #[arg(long)]
+    compact: bool,
+    /// Store the weights as f16.
+    #[arg(long)]
+    f16: bool,
+    #[arg(long)]
+    out: PathBuf,
+}
+
+/// Print a model's config, tensors and arena size.
+#[derive(clap::Args)]
+#[command(after_help = "Example:\n  kpbev model info m.safetensors --sensors 5 --sweeps 5 --points 200")]
+struct InfoArgs {
+    file: PathBuf,
+    #[arg(long, default_value_t = 5)]
+    sensors: u32,
+    #[arg(long, default_value_t = 5)]
+    sweeps: u32,
+    #[arg(long, default_value_t = 200)]
+    points: u32,
+}
+
+pub fn run(a: Args, ctx: &Ctx) -> Result<()> {
+    match a.cmd {
+        Cmd::New(a) => new(a, ctx),
+        Cmd::Info(a) => info(a, ctx),
+    }
+}
+
+fn new(a: NewArgs, ctx: &Ctx) -> Result<()> {
+    let p = Preset::from_name(&a.preset).with_context(|| {
+        let names: Vec<&str> = Preset::ALL.iter().map(|p| p.name()).collect();
+        format!("unknown preset {:?}; one of {}", a.preset, names.join(", "))
+    })?;
+    let grid = match a.grid {
+        GridArg::Astyx => GridKind::Astyx,
+        GridArg::Nuscenes => GridKind::Nuscenes,
+    };
+    let cfg = preset_config(p, grid, if a.compact { Size::Compact } else { Size::Paper });
+    let bytes = new_random_model(&cfg, a.seed, if a.f16 { Dtype::F16 } else { Dtype::F32 })
+        .msg()
+        .with_context(|| format!("making a {} model", p.name()))?;
+    write(&a.out, &bytes)?;
+    ctx.note(format_args!(
+        "wrote {} ({} bytes): {} random weights, seed {}",
+        a.out.display(),
+        bytes.len(),
+        p.name(),
+        a.seed
+    ));
+    Ok(())
+}
+
+fn info(a: InfoArgs, ctx: &Ctx) -> Result<()> {
+    let InfoArgs { file, sensors, sweeps, points } = a;
+    let bytes = read(&file)?;
+    let caps = Capacities {
+        max_sensors: sensors,
+        sweeps_per_sensor: sweeps,
+        max_points_per_sweep: points,
+        max_detections: 500,
+    };
+    let need = arena_bytes(&bytes, &caps).msg().with_context(|| file.display().to_string())?;
+    let st =
+        kpbev_core::model::safetensors::SafeTensors::parse(&bytes).msg().with_context(|| file.display().to_string())?;
+    let cfg_text = match st.metadata("kpbev.config").and_then(|d| d.root()) {
+        Some(_) => {
+            let mut arena = vec![0u8; need];
+            let det = Detector::new(&bytes, &caps, &mut arena).msg().with_context(|| file.display().to_string())?;
+            config_json(det.config())
+        }
+        None => String::new(),
+    };
+    let mut out = ctx.out();
+    writeln!(out, "config: {cfg_text}")?;
+    writeln!(out, "tensors: {}", st.len())?;
+    for i in 0..st.len() {
+        if let Some((k, t)) = st.tensor_at(i) {
+            let mut buf = [0u8; 128];
+            let n = k.copy_str(&mut buf).unwrap_or(0);
+            writeln!(out, "  {} {:?} {:?}", String::from_utf8_lossy(&buf[..n]), t.dtype, t.shape())?;
+        }
+    }
+    writeln!(out, "arena bytes for {sensors} sensors x {sweeps} sweeps x {points} points, 500 detections: {need}")?;
+    Ok(())
+}
