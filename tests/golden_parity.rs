@@ -141,24 +141,38 @@ fn boxes_of(d: &[Detection]) -> Vec<f32> {
 }
 
 /// Boxes: same count, same classes, centres within 1e-3 m, scores within 1e-4, sizes within 1e-3
-/// relative, yaw within 1e-3 rad (mod 2π).
+/// relative, yaw within 1e-3 rad (mod 2π). Boxes are ranked by score, so two whose scores are
+/// equal in one implementation and an ulp apart in the other may swap places: each box matches
+/// the first unmatched reference box within the score tolerance that agrees in everything else.
 fn check_boxes(r: &mut Report, what: &str, got: &[f32], want: &[f32]) {
     let (ng, nw) = (got.len() / 7, want.len() / 7);
     if ng != nw {
         r.fail(format!("{what}: {ng} boxes, reference {nw}"));
     }
-    let mut worst = [0.0f64; 4];
-    for (i, (g, w)) in got.chunks_exact(7).zip(want.chunks_exact(7)).enumerate() {
+    // centre, score, size, yaw differences of a box and a reference box.
+    let diff = |g: &[f32], w: &[f32]| {
         let centre = ((g[0] - w[0]) as f64).hypot((g[1] - w[1]) as f64);
         let score = ((g[5] - w[5]) as f64).abs();
         let size = (((g[3] - w[3]) / w[3]) as f64).abs().max((((g[4] - w[4]) / w[4]) as f64).abs());
         let dyaw = (g[2] as f64 - w[2] as f64).rem_euclid(std::f64::consts::TAU);
-        let yaw = dyaw.min(std::f64::consts::TAU - dyaw);
-        worst = [worst[0].max(centre), worst[1].max(score), worst[2].max(size), worst[3].max(yaw)];
-        if centre > 1e-3 || score > 1e-4 || size > 1e-3 || yaw > 1e-3 || g[6] != w[6] {
+        [centre, score, size, dyaw.min(std::f64::consts::TAU - dyaw)]
+    };
+    let ok = |d: [f64; 4], g: &[f32], w: &[f32]| d[0] <= 1e-3 && d[1] <= 1e-4 && d[2] <= 1e-3 && d[3] <= 1e-3 && g[6] == w[6];
+    let reference: Vec<&[f32]> = want.chunks_exact(7).collect();
+    let mut used = vec![false; reference.len()];
+    let mut worst = [0.0f64; 4];
+    for (i, g) in got.chunks_exact(7).enumerate() {
+        let found = (0..reference.len())
+            .filter(|&j| !used[j] && ((g[5] - reference[j][5]) as f64).abs() <= 1e-4)
+            .find(|&j| ok(diff(g, reference[j]), g, reference[j]));
+        let Some(j) = found else {
+            let w = reference.get(i).copied().unwrap_or(&[]);
             r.fail(format!("{what}: box {i} {g:?} vs reference {w:?}"));
             break;
-        }
+        };
+        used[j] = true;
+        let d = diff(g, reference[j]);
+        worst = [worst[0].max(d[0]), worst[1].max(d[1]), worst[2].max(d[2]), worst[3].max(d[3])];
     }
     r.rows.push((format!("{what} ({ng} boxes; centre/score/size/yaw)"), Err { abs: worst[0], scaled: worst[1] }, 0.0));
     r.rows.push((format!("{what} sizes, yaw"), Err { abs: worst[2], scaled: worst[3] }, 0.0));

@@ -24,35 +24,43 @@ from .train import augment, fit_statistics, load_astyx, make_batch
 PARTS = ("data", "points", "cnn_fwd", "backward", "optim")
 
 
-def bench(name: str, root, steps: int, warmup: int, batch: int, compact: bool, seed: int = 0) -> dict:
+def bench(name: str, root, steps: int, warmup: int, batch: int, compact: bool, seed: int = 0,
+          device: torch.device = torch.device("cpu")) -> dict:
     """Median ms of each part over `steps` timed steps (after `warmup`), one preset."""
     torch.manual_seed(seed)
     cfg = preset(name, "astyx", compact=compact)
     data = load_astyx(root, range(0, 4 * batch), cfg)
     fit_statistics(cfg, data)
-    net = KpbevNet(cfg, seed=seed)
+    net = KpbevNet(cfg, seed=seed).to(device)
+    sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
     net.train()
     opt = torch.optim.AdamW(net.parameters(), lr=1e-4, weight_decay=1e-2)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=1e-4, total_steps=warmup + steps + 1)
     rng = np.random.default_rng(seed)
     times = {k: [] for k in PARTS}
     for s in range(warmup + steps):
+        sync()
         t0 = time.perf_counter()
         idx = rng.choice(len(data), batch, replace=False)
         samples = [augment(*data[j], rng) for j in idx]
-        frames, c, r, p = make_batch(cfg, samples, torch.device("cpu"))
+        frames, c, r, p = make_batch(cfg, samples, device)
+        sync()
         t1 = time.perf_counter()
         grids, cells = net.point_stages(frames)
+        sync()
         t2 = time.perf_counter()
         cls, reg = net.cnn(grids, cells)
         loss = detection_loss(cls, reg, c, r, p)["loss"]
+        sync()
         t3 = time.perf_counter()
         opt.zero_grad(set_to_none=True)
         loss.backward()
+        sync()
         t4 = time.perf_counter()
         torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
         opt.step()
         sched.step()
+        sync()
         t5 = time.perf_counter()
         if s >= warmup:
             for k, a, b in zip(PARTS, (t0, t1, t2, t3, t4), (t1, t2, t3, t4, t5)):

@@ -65,37 +65,47 @@ def radius_neighbors(q: torch.Tensor, pos: torch.Tensor, radius: float, cap: int
                      chunk: int = 4096) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Neighbours of every query within `radius` (`|x_i - q|^2 <= radius^2` in f32), at most
     `cap` of them: the nearest, ties by lower index (neighbors.rs). Returns `idx [Q, M]`
-    (padded with 0), `mask [Q, M]` (bool) and `truncated [Q]` (bool), M = cap."""
+    (padded with 0), `mask [Q, M]` (bool) and `truncated [Q]` (bool), M = cap.
+
+    Only the points whose x is within the radius (plus a margin) of the query's are candidates:
+    the points sorted by x, each query reads one window of them; the test and the order are the
+    same as over all points (issue 14: a faster training step)."""
     nq, n = q.shape[0], pos.shape[0]
     m = max(cap, 1)
+    dev = q.device
     r2 = torch.tensor(radius, dtype=torch.float32) * torch.tensor(radius, dtype=torch.float32)
-    idx_out = torch.zeros(nq, m, dtype=torch.int64)
-    mask_out = torch.zeros(nq, m, dtype=torch.bool)
-    trunc_out = torch.zeros(nq, dtype=torch.bool)
+    idx_out = torch.zeros(nq, m, dtype=torch.int64, device=dev)
+    mask_out = torch.zeros(nq, m, dtype=torch.bool, device=dev)
+    trunc_out = torch.zeros(nq, dtype=torch.bool, device=dev)
     if n == 0 or nq == 0:
         return idx_out, mask_out, trunc_out
+    xs, by_x = torch.sort(pos[:, 0])
+    reach = radius * (1.0 + 1e-5) + 1e-5  # wider than the f32 test: the test decides
     for s in range(0, nq, chunk):
         qq = q[s:s + chunk]
-        ex = pos[None, :, 0] - qq[:, 0, None]
-        ey = pos[None, :, 1] - qq[:, 1, None]
+        lo = torch.searchsorted(xs, qq[:, 0] - reach)
+        hi = torch.searchsorted(xs, qq[:, 0] + reach, right=True)
+        width = max(int((hi - lo).max()), 1)
+        slot = lo[:, None] + torch.arange(width, device=dev)
+        in_window = slot < hi[:, None]
+        cand = by_x[slot.clamp(max=n - 1)]  # [q, width] point indices
+        ex = pos[cand, 0] - qq[:, 0, None]
+        ey = pos[cand, 1] - qq[:, 1, None]
         d2 = ex * ex + ey * ey
-        inside = d2 <= r2
+        inside = (d2 <= r2) & in_window
         # The nearest m by (distance, index): the bits of a non-negative f32 order as the value
-        # does, so the key (bits << 32 | index) is unique and a top-k of it is the stable sort's
-        # first m (outside the radius: +inf, last), without sorting every row (issue 14).
+        # does, so the key (bits << 32 | index) is unique and a top-k of it is a stable sort's
+        # first m (outside the radius: +inf, last).
         d2 = torch.where(inside, d2, torch.full_like(d2, float("inf")))
-        key = (d2.view(torch.int32).to(torch.int64) << 32) | torch.arange(n, dtype=torch.int64)
-        order = torch.topk(key, min(m, n), dim=1, largest=False, sorted=True).indices
-        if order.shape[1] < m:
-            pad = torch.full((order.shape[0], m - order.shape[1]), 0, dtype=torch.int64)
-            order = torch.cat([order, pad], 1)
-            inside = torch.cat([inside, torch.zeros(inside.shape[0], m - n, dtype=torch.bool)], 1)
-        ok = torch.gather(inside, 1, order)
-        if n < m:  # the padding columns point at index 0 but are masked
-            ok[:, n:] = False
-        idx_out[s:s + chunk] = torch.where(ok, order, torch.zeros_like(order))
-        mask_out[s:s + chunk] = ok
-        trunc_out[s:s + chunk] = inside[:, :n].sum(1) > cap
+        key = (d2.view(torch.int32).to(torch.int64) << 32) | cand
+        key = torch.where(inside, key, torch.full_like(key, torch.iinfo(torch.int64).max))
+        take = min(m, width)
+        top = torch.topk(key, take, dim=1, largest=False, sorted=True).indices
+        ok = torch.gather(inside, 1, top)
+        order = torch.gather(cand, 1, top)
+        idx_out[s:s + chunk, :take] = torch.where(ok, order, torch.zeros_like(order))
+        mask_out[s:s + chunk, :take] = ok
+        trunc_out[s:s + chunk] = inside.sum(1) > cap
     return idx_out, mask_out, trunc_out
 
 

@@ -13,39 +13,50 @@ from torch import nn
 def influences(q: torch.Tensor, pos: torch.Tensor, idx: torch.Tensor, mask: torch.Tensor,
                kernel_points: torch.Tensor, rho_k: float) -> tuple:
     """The nonzero influences `h_k(x_i - q) > 0` of the valid neighbours as `(rows, cols, vals)`:
-    row `q * K + k`, column the neighbour's point index, ordered by row and, within a row, by
-    the neighbour's rank (the core's summation order). Weight-free: no gradient."""
-    nk = kernel_points.shape[0]
+    row `k * Q + q`, column the neighbour's point index, ordered by row and, within a row, by
+    the neighbour's rank (the core's summation order). One kernel point at a time: contiguous
+    `[P]` vectors instead of `[P, K]` temporaries, and the rows come out in order (no sort).
+    Weight-free: no gradient."""
+    nq = q.shape[0]
     qv, mv = mask.nonzero(as_tuple=True)  # valid (query, rank) pairs, row-major
     cols = idx[qv, mv]
     y = pos[cols] - q[qv]  # [P, 2]
-    ex = y[:, None, 0] - kernel_points[None, :, 0]
-    ey = y[:, None, 1] - kernel_points[None, :, 1]
+    y0, y1 = y[:, 0].contiguous(), y[:, 1].contiguous()
     inv = torch.tensor(1.0, dtype=torch.float32) / torch.tensor(rho_k, dtype=torch.float32)
-    h = torch.clamp(1.0 - torch.sqrt(ex * ex + ey * ey) * inv, min=0.0)  # [P, K]
-    p, k = (h > 0).nonzero(as_tuple=True)  # ordered by (query, rank, k)
-    rows = qv[p] * nk + k
-    order = torch.argsort(rows, stable=True)  # by (query, k), ranks kept in order
-    return rows[order], cols[p][order], h[p, k][order]
+    rows, cs, vals = [], [], []
+    for k in range(kernel_points.shape[0]):
+        ex, ey = y0 - kernel_points[k, 0], y1 - kernel_points[k, 1]
+        h = torch.clamp(1.0 - torch.sqrt(ex * ex + ey * ey) * inv, min=0.0)
+        p = (h > 0).nonzero().squeeze(1)
+        rows.append(qv[p] + k * nq)
+        cs.append(cols[p])
+        vals.append(h[p])
+    return torch.cat(rows), torch.cat(cs), torch.cat(vals)
 
 
 class _SparseSum(torch.autograd.Function):
-    """`a @ f` for a constant sparse CSR matrix `a` (its transpose `at` given too): the gradient
-    of `f` is `at @ g`."""
+    """`A @ f` for a constant sparse `A` given by row-ordered `(rows, cols, vals)`: the gradient of
+    `f` is `A^T @ g`, whose CSR form is made only when a gradient is wanted."""
 
     @staticmethod
-    def forward(ctx, a, at, f):
-        ctx.at = at
-        return torch.sparse.mm(a, f)
+    def forward(ctx, rows, cols, vals, shape, f):
+        ctx.save_for_backward(rows, cols, vals)
+        ctx.shape = shape
+        return torch.sparse.mm(csr(rows, cols, vals, shape), f)
 
     @staticmethod
     def backward(ctx, g):
-        return None, None, torch.sparse.mm(ctx.at, g) if ctx.needs_input_grad[2] else None
+        if not ctx.needs_input_grad[4]:
+            return None, None, None, None, None
+        rows, cols, vals = ctx.saved_tensors
+        order = torch.argsort(cols, stable=True)
+        at = csr(cols[order], rows[order], vals[order], (ctx.shape[1], ctx.shape[0]))
+        return None, None, None, None, torch.sparse.mm(at, g)
 
 
 def csr(rows: torch.Tensor, cols: torch.Tensor, vals: torch.Tensor, shape: tuple) -> torch.Tensor:
     """A CSR matrix of entries already ordered by row (columns within a row as given)."""
-    crow = torch.zeros(shape[0] + 1, dtype=torch.int64)
+    crow = torch.zeros(shape[0] + 1, dtype=torch.int64, device=rows.device)
     crow[1:] = torch.cumsum(torch.bincount(rows, minlength=shape[0]), 0)
     with warnings.catch_warnings():  # "sparse CSR support is in beta": used here only for mm
         warnings.simplefilter("ignore", UserWarning)
@@ -53,24 +64,18 @@ def csr(rows: torch.Tensor, cols: torch.Tensor, vals: torch.Tensor, shape: tuple
 
 
 def aggregate(rows, cols, vals, nq: int, nk: int, feat: torch.Tensor) -> torch.Tensor:
-    """`acc [Q, K, C] = sum_m h[q, m, k] feat[idx[q, m]]` from the nonzero influences, as one
+    """`acc [K, Q, C] = sum_m h[q, m, k] feat[idx[q, m]]` from the nonzero influences, as one
     sparse-dense product: only the (neighbour, kernel point) pairs closer than rho_k count
     (about 7 % of them on Astyx), and no `[Q, M, C]` gather is made (issue 14, a faster step)."""
-    n = feat.shape[0]
-    a = csr(rows, cols, vals, (nq * nk, n))
-    order = torch.argsort(cols, stable=True)
-    at = csr(cols[order], rows[order], vals[order], (n, nq * nk))
-    return _SparseSum.apply(a, at, feat).view(nq, nk, feat.shape[1])
+    return _SparseSum.apply(rows, cols, vals, (nk * nq, feat.shape[0]), feat).view(nk, nq, feat.shape[1])
 
 
 def kpconv(q, pos, feat, idx, mask, kernel_points, weight, rho_k) -> torch.Tensor:
     """The raw KPConv sum (before BN): `[Q, C_out]`. `weight` is `[K, C_in, C_out]`."""
-    k, c_in, c_out = weight.shape
     with torch.no_grad():
         rows, cols, vals = influences(q, pos, idx, mask, kernel_points, rho_k)
-    acc = aggregate(rows, cols, vals, q.shape[0], k, feat)
-    return acc.reshape(-1, k * c_in) @ weight.reshape(k * c_in, c_out)
-
+    acc = aggregate(rows, cols, vals, q.shape[0], weight.shape[0], feat)
+    return torch.einsum("kqc,kco->qo", acc, weight)
 
 class KPConvBn(nn.Module):
     """Unit `P`: `P.kernel_points [K, 2]` (metres), `P.weight [K, C_in, C_out]`, `P.bn`."""

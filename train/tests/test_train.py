@@ -110,3 +110,44 @@ def test_fast_step_keeps_the_losses(repo, astyx_root, tmp_path):
         assert math.isclose(got[0], want[0], rel_tol=1e-4), (name, got[0], want[0])
         worst = max(abs(g - w) / abs(w) for g, w in zip(got, want))
         assert worst < 1e-3, (name, worst, got, want)
+
+
+def test_gpu_all_smoke(repo, astyx_root, tmp_path):
+    """`train/gpu-all.sh --smoke`: one step of every preset with both backbones on the CPU, each
+    exported as a model file that reads back with its tensors, and the JSON summary."""
+    import json
+    import subprocess
+
+    from kpbev_train import export
+    from kpbev_train.config import PRESETS
+    from kpbev_train.gpu_all import plan_epochs
+
+    subprocess.run(["bash", str(repo / "train" / "gpu-all.sh"), "--smoke", "--out", str(tmp_path),
+                    "--astyx", str(astyx_root)], check=True, capture_output=True)
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert [(j["preset"], j["backbone"]) for j in s["jobs"]] == \
+        [(p, b) for b in ("compact", "paper") for p in PRESETS]
+    for j in s["jobs"]:
+        tensors, meta = export.read_safetensors((tmp_path / j["model"]).read_bytes())
+        assert tensors and "kpbev.config" in meta
+    # The schedule fits the budget: 100 s of a 50 ms step with 15 s of evaluation an epoch.
+    assert plan_epochs(100.0, 50.0, True) == int(100 // (0.05 * 80 * 1.1 + 15))
+    assert plan_epochs(1.0, 1000.0, False) == 1
+
+
+def test_plot_runs_reads_resumed_logs(tmp_path):
+    """plot_runs: a resumed run's repeated steps count once (the last row), and every preset with
+    a run gets its PNG plus the summary."""
+    from kpbev_train import plot_runs
+
+    run = tmp_path / "runs" / "kpbev-ss-s0"
+    run.mkdir(parents=True)
+    (run / "log.csv").write_text("epoch,step,loss,cls,reg,lr,elapsed_s,val_loss\n"
+                                 "0,0,5.0,,,,,\n0,1,9.0,,,,,\n0,end,,,,,,4.0\n0,1,3.0,,,,,\n1,0,2.0,,,,,\n")
+    (run / "val.csv").write_text("epoch,epoch_s,val_loss,ap0.5,ap1.0,ap2.0,ap4.0,map,num_pred\n"
+                                 "0,1.0,4.0,0,0.1,0.2,0.3,0.15,10\n1,1.0,3.0,0,0.2,0.3,0.4,0.225,10\n")
+    r = plot_runs.read_run(run)
+    assert r["loss"] == {0: 4.0, 1: 2.0} and [v["map"] for v in r["val"]] == [0.15, 0.225]
+    plot_runs.main(["--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "plots")])
+    assert (tmp_path / "plots" / "kpbev-ss.png").stat().st_size > 10_000
+    assert (tmp_path / "plots" / "summary.png").exists()
