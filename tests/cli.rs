@@ -5,15 +5,7 @@ use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
-/// The Astyx root; absent data fails the test under CI (env CI set) and skips it, saying
-/// why, elsewhere.
-fn astyx_root() -> Option<PathBuf> {
-    let r = crate::common::astyx_root();
-    if r.is_none() && std::env::var_os("CI").is_some() {
-        panic!("CI is set but ../shared/datasets/astyx-hires2019 is absent");
-    }
-    r
-}
+use crate::common::{astyx_root, dataset};
 
 /// Width, height and RGB bytes of a PNG file.
 fn decode_png(path: &Path) -> (usize, usize, Vec<u8>) {
@@ -311,10 +303,7 @@ fn demo_prints_its_summary_and_picture() {
 #[cfg(feature = "gpu")]
 #[test]
 fn bench_on_the_wgpu_backend() {
-    let Some(root) = kpbev::astyx::default_root() else {
-        eprintln!("skipping: the Astyx dataset is absent");
-        return;
-    };
+    let Some(root) = astyx_root() else { return };
     let m = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/model-v1.safetensors");
     let args = ["bench", "--model", m, "--astyx", s(&root), "--frames", "320..322", "--backend", "wgpu"];
     let out = Command::new(env!("CARGO_BIN_EXE_kpbev")).args(args).env("WGPU_BACKEND", "gl").output().unwrap();
@@ -335,10 +324,7 @@ fn bench_on_the_wgpu_backend() {
 /// `kpbev bench --threads 2` splits the convs over two threads; other counts are refused.
 #[test]
 fn bench_on_two_threads() {
-    let Some(root) = kpbev::astyx::default_root() else {
-        eprintln!("skipping: the Astyx dataset is absent");
-        return;
-    };
+    let Some(root) = astyx_root() else { return };
     let m = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/model-v1.safetensors");
     let (ok, out, err) = kpbev(&["bench", "--model", m, "--astyx", s(&root), "--frames", "320..322", "--threads", "2"]);
     assert!(ok, "{err}");
@@ -351,10 +337,7 @@ fn bench_on_two_threads() {
 /// it ran written as JSON (what benches/compare.py feeds the reference); too few files is an error.
 #[test]
 fn bench_on_nuscenes_files() {
-    let Some(dir) = kpbev::nuscenes::rig::default_dir() else {
-        eprintln!("skipping: ../shared/datasets/nuscenes-mini-radar-front is absent");
-        return;
-    };
+    let Some(dir) = dataset("nuscenes-mini-radar-front") else { return };
     let m = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/model-v1.safetensors");
     let tmp = std::env::temp_dir().join(format!("kpbev-sweeps-{}.json", std::process::id()));
     let args =

@@ -1,6 +1,6 @@
-//! Shared helpers: test models, real Astyx frames, running frames through a detector.
+//! Shared helpers: test models, real Astyx frames, running frames through a detector, and
+//! the data from `../shared` (`datasets.rs`: absent data skips a test, or fails it under CI).
 
-use std::path::PathBuf;
 use std::sync::OnceLock;
 
 use kpbev::astyx;
@@ -8,14 +8,9 @@ use kpbev::model_file::{new_random_model, preset_config, Dtype};
 use kpbev_core::point::scratch::Scratch;
 use kpbev_core::{arena_bytes, Capacities, Config, Detection, Detector, GridKind, Pose, Preset, RadarPoint, Size};
 
-/// The Astyx root, or None (and a printed reason) when the dataset is absent.
-pub fn astyx_root() -> Option<PathBuf> {
-    let r = astyx::default_root();
-    if r.is_none() {
-        eprintln!("skipping: ../shared/datasets/astyx-hires2019 is absent (set KPBEV_DATASETS)");
-    }
-    r
-}
+#[path = "datasets.rs"]
+mod datasets;
+pub use datasets::{astyx_root, dataset, require};
 
 /// The compact backbone on a reduced Astyx grid (x 0..48 m, y −24..24 m, 96 × 96 cells):
 /// what loops over all presets use.
@@ -38,7 +33,7 @@ pub fn reduced_models() -> &'static [(Preset, Vec<u8>)] {
     M.get_or_init(|| Preset::ALL.iter().map(|&p| (p, model(&reduced_config(p), 1, Dtype::F32))).collect())
 }
 
-/// Frames `ids` of Astyx, read once per call.
+/// Frames `ids` of Astyx, read once per call; None when the dataset is absent (see [`astyx_root`]).
 pub fn astyx_frames(ids: std::ops::Range<u32>) -> Option<Vec<Vec<RadarPoint>>> {
     let root = astyx_root()?;
     Some(ids.map(|i| astyx::read_points(&root, i).expect("astyx frame")).collect())

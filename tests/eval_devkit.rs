@@ -18,14 +18,8 @@ const TOL: f64 = 1e-6;
 fn venv_python() -> Option<PathBuf> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let py = root.join(".venv/bin/python");
-    if py.exists() {
-        return Some(py);
-    }
-    if std::env::var_os("CI").is_some() {
-        panic!("CI is set but {} is missing: run `bash scripts/devkit-venv.sh` first", py.display());
-    }
-    eprintln!("skipping eval_devkit: {} is absent (run `bash scripts/devkit-venv.sh`)", py.display());
-    None
+    let what = format!("{} (run `bash scripts/devkit-venv.sh`)", py.display());
+    crate::common::require(py.exists().then_some(py), &what)
 }
 
 /// Running comparison statistics.

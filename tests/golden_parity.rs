@@ -157,7 +157,9 @@ fn check_boxes(r: &mut Report, what: &str, got: &[f32], want: &[f32]) {
         let dyaw = (g[2] as f64 - w[2] as f64).rem_euclid(std::f64::consts::TAU);
         [centre, score, size, dyaw.min(std::f64::consts::TAU - dyaw)]
     };
-    let ok = |d: [f64; 4], g: &[f32], w: &[f32]| d[0] <= 1e-3 && d[1] <= 1e-4 && d[2] <= 1e-3 && d[3] <= 1e-3 && g[6] == w[6];
+    let ok = |d: [f64; 4], g: &[f32], w: &[f32]| {
+        d[0] <= 1e-3 && d[1] <= 1e-4 && d[2] <= 1e-3 && d[3] <= 1e-3 && g[6] == w[6]
+    };
     let reference: Vec<&[f32]> = want.chunks_exact(7).collect();
     let mut used = vec![false; reference.len()];
     let mut worst = [0.0f64; 4];

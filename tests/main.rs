@@ -1,5 +1,6 @@
 //! Integration tests of kpbev (one binary; modules inside). Real data comes from
-//! `../shared/datasets`; tests that need it print why they skip when it is absent.
+//! `../shared/datasets`; tests that need it print why they skip when it is absent, and fail
+//! instead when `CI` is set (`datasets.rs`, through `common`).
 
 mod alloc_count;
 mod cli;

@@ -124,11 +124,7 @@ fn sha256_hex(data: &[u8]) -> String {
 fn kernel_tables_are_the_reference_file() {
     use kpbev::model_file::unit_kernel;
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/reference/kernel-points-2d.json");
-    let Ok(text) = std::fs::read_to_string(&path) else {
-        assert!(std::env::var_os("CI").is_none(), "{} is absent", path.display());
-        eprintln!("skipping: {} is absent", path.display());
-        return;
-    };
+    let Some(text) = require(std::fs::read_to_string(&path).ok(), &path.display().to_string()) else { return };
     let reference: serde_json::Value = serde_json::from_str(&text).unwrap();
     for k in [7usize, 15, 19] {
         let want = reference["dispositions"][k.to_string()].as_array().unwrap();

@@ -9,8 +9,10 @@ use kpbev::nuscenes::Filters;
 use kpbev::pcd::{self, PcdPoint};
 use serde_json::Value;
 
-/// The devkit venv's python with `nuscenes` importable, or None with a printed reason; with
-/// `CI` set a missing devkit is a failure.
+use crate::common::{dataset, require};
+
+/// The devkit venv's python with `nuscenes` importable; absent, it goes through
+/// [`require`] (a skip saying why, or under CI a failure).
 pub fn devkit_python() -> Option<PathBuf> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let py = root.join(".venv/bin/python");
@@ -19,15 +21,8 @@ pub fn devkit_python() -> Option<PathBuf> {
             .args(["-c", "import nuscenes.eval.detection.evaluate"])
             .output()
             .is_ok_and(|o| o.status.success());
-    if ok {
-        return Some(py);
-    }
-    let why = format!("{} with nuscenes-devkit is absent (run scripts/devkit-venv.sh)", py.display());
-    if std::env::var_os("CI").is_some() {
-        panic!("CI: {why}");
-    }
-    eprintln!("skipping: {why}");
-    None
+    let what = format!("{} with nuscenes-devkit (run scripts/devkit-venv.sh)", py.display());
+    require(ok.then_some(py), &what)
 }
 
 /// Runs a helper of `tests/devkit` with the devkit's python; panics with its stderr on failure.
@@ -59,14 +54,10 @@ impl Drop for Scratch {
     }
 }
 
-/// The datasets folder (`$KPBEV_DATASETS` or `../shared/datasets`).
-pub fn datasets() -> Option<PathBuf> {
-    let mut c = Vec::new();
-    if let Ok(d) = std::env::var("KPBEV_DATASETS") {
-        c.push(PathBuf::from(d));
-    }
-    c.push(Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/datasets"));
-    c.into_iter().find(|p| p.join("nuscenes-mini-radar-front").is_dir())
+/// The two folders of real nuScenes radar files (`nuscenes-mini-radar-front`,
+/// `nuscenes-radar-misc` of the datasets folder), or None when one is absent (see [`dataset`]).
+fn radar_dirs() -> Option<[PathBuf; 2]> {
+    Some([dataset("nuscenes-mini-radar-front")?, dataset("nuscenes-radar-misc")?])
 }
 
 /// The 18 fields of a point as the devkit's float64 row holds them.
@@ -104,13 +95,10 @@ fn same(a: f64, b: f64) -> bool {
 
 #[test]
 fn real_pcds_match_devkit_from_file() {
-    let Some(data) = datasets() else {
-        eprintln!("skipping: ../shared/datasets with the nuScenes radar files is absent");
-        return;
-    };
+    let Some(dirs) = radar_dirs() else { return };
     let mut files: Vec<PathBuf> = Vec::new();
-    for dir in ["nuscenes-mini-radar-front", "nuscenes-radar-misc"] {
-        for e in std::fs::read_dir(data.join(dir)).expect("read dir") {
+    for dir in &dirs {
+        for e in std::fs::read_dir(dir).expect("read dir") {
             let p = e.expect("entry").path();
             if p.extension().is_some_and(|x| x == "pcd") {
                 files.push(p);
@@ -169,13 +157,10 @@ fn real_pcds_match_devkit_from_file() {
 /// The simulator's PCD writer reproduces every real file byte for byte from its points.
 #[test]
 fn pcd_writer_reproduces_real_files() {
-    let Some(data) = datasets() else {
-        eprintln!("skipping: ../shared/datasets with the nuScenes radar files is absent");
-        return;
-    };
+    let Some(dirs) = radar_dirs() else { return };
     let mut n = 0;
-    for dir in ["nuscenes-mini-radar-front", "nuscenes-radar-misc"] {
-        for e in std::fs::read_dir(data.join(dir)).expect("read dir") {
+    for dir in &dirs {
+        for e in std::fs::read_dir(dir).expect("read dir") {
             let p = e.expect("entry").path();
             if p.extension().is_some_and(|x| x == "pcd") {
                 let bytes = std::fs::read(&p).expect("read");

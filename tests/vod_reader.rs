@@ -1,16 +1,12 @@
 //! The View-of-Delft radar reader on the three example frames of ../shared/datasets.
 
-use std::path::PathBuf;
-
 use kpbev_core::Pose;
+
+use crate::common::dataset;
 
 #[test]
 fn reads_the_example_frames_and_detects_on_them() {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/datasets/view-of-delft-example");
-    if !root.join("radar/training/velodyne").is_dir() {
-        eprintln!("skipping: ../shared/datasets/view-of-delft-example is absent");
-        return;
-    }
+    let Some(root) = dataset("view-of-delft-example") else { return };
     for (id, n) in [(549u32, 322usize), (1047, 352), (1201, 242)] {
         let pts = kpbev::vod::read_points(&root, id).unwrap();
         assert_eq!(pts.len(), n, "frame {id}");

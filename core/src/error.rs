@@ -1,5 +1,7 @@
 //! The one error type of the core. Each variant maps 1:1 to a C status code (2..=10) and says
 //! what the caller needs to act on it. Every variant documents the state it leaves behind.
+//! It implements `core::error::Error` (hence `std::error::Error` on hosts), so `?` takes it
+//! into `Box<dyn Error>` or `anyhow::Error` as it is.
 
 use core::fmt;
 
@@ -216,5 +218,35 @@ impl fmt::Display for Error {
             }
             Error::BackendUnavailable => f.write_str("backend unavailable"),
         }
+    }
+}
+
+/// No variant wraps another error: `source()` is None.
+impl core::error::Error for Error {}
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use super::*;
+    use std::string::ToString;
+
+    #[test]
+    fn is_a_core_error_with_its_message() {
+        let e = Error::ArenaTooSmall { needed: 4096, given: 100 };
+        let dyn_e: &dyn core::error::Error = &e;
+        assert_eq!(dyn_e.to_string(), "arena too small: 4096 bytes needed, 100 given");
+        assert!(dyn_e.source().is_none());
+        let e = Error::model(ModelFault::BadShape, "stem.conv.weight");
+        let dyn_e: &(dyn core::error::Error + Send + Sync + 'static) = &e;
+        assert_eq!(dyn_e.to_string(), "invalid model: BadShape at 'stem.conv.weight'");
+        assert_eq!(
+            Error::UnknownSensor { sensor_id: 3, max_sensors: 2 }.to_string(),
+            "unknown sensor 3 (max_sensors = 2)"
+        );
+        // Boxed as std code holds errors, and back.
+        let boxed: std::boxed::Box<dyn core::error::Error + Send + Sync> =
+            std::boxed::Box::new(Error::BackendUnavailable);
+        assert_eq!(boxed.to_string(), "backend unavailable");
+        assert_eq!(boxed.downcast_ref::<Error>(), Some(&Error::BackendUnavailable));
     }
 }

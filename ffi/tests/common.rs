@@ -31,12 +31,16 @@ pub fn models() -> &'static [(Preset, Vec<u8>)] {
     })
 }
 
-/// Frames `ids` of Astyx, or None (and a printed reason) when the dataset is absent.
+/// The rule for data from `../shared` (the integration tests' helper): absent data skips a
+/// test, saying why, or fails it under CI.
+#[allow(dead_code)]
+#[path = "../../tests/datasets.rs"]
+mod datasets;
+
+/// Frames `ids` of Astyx; None when the dataset is absent (a failure under CI: see
+/// `tests/datasets.rs`).
 pub fn astyx_frames(ids: std::ops::Range<u32>) -> Option<Vec<Vec<RadarPoint>>> {
-    let Some(root) = astyx::default_root() else {
-        eprintln!("skipping: ../shared/datasets/astyx-hires2019 is absent (set KPBEV_DATASETS)");
-        return None;
-    };
+    let root = datasets::astyx_root()?;
     Some(ids.map(|i| astyx::read_points(&root, i).expect("astyx frame")).collect())
 }
 

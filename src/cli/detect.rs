@@ -78,9 +78,9 @@ fn astyx_frames(a: &Args, root: &Path, ctx: &Ctx) -> Result<()> {
     let bytes = read(&a.model)?;
     let model = a.model.display().to_string();
     let caps = astyx::CAPACITIES;
-    let need = arena_bytes(&bytes, &caps).msg().context(model.clone())?;
+    let need = arena_bytes(&bytes, &caps).context(model.clone())?;
     let mut arena = vec![0u8; need];
-    let mut det = Detector::new(&bytes, &caps, &mut arena).msg().context(model)?;
+    let mut det = Detector::new(&bytes, &caps, &mut arena).context(model)?;
     let mut found = vec![Detection::default(); caps.max_detections as usize];
     let mut sub = kpbev::eval::Submission::default();
     let p = ctx.progress("detect", ids.len() as u64);
@@ -88,8 +88,8 @@ fn astyx_frames(a: &Args, root: &Path, ctx: &Ctx) -> Result<()> {
     for &id in &ids {
         let pts = astyx::read_points(root, id)?;
         det.reset();
-        det.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, &pts).msg().with_context(|| format!("frame {id:06}"))?;
-        let n = det.detect(0, &Pose::IDENTITY, &mut found).msg().with_context(|| format!("frame {id:06}"))?;
+        det.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, &pts).with_context(|| format!("frame {id:06}"))?;
+        let n = det.detect(0, &Pose::IDENTITY, &mut found).with_context(|| format!("frame {id:06}"))?;
         let token = kpbev::results::astyx_token(id);
         let mut boxes = Vec::with_capacity(n);
         let mut text = format!("frame {id:06}: {} points, {n} boxes\n", pts.len());

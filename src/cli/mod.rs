@@ -84,15 +84,16 @@ pub fn is_broken_pipe(e: &anyhow::Error) -> bool {
     e.chain().any(|c| c.downcast_ref::<io::Error>().is_some_and(|e| e.kind() == io::ErrorKind::BrokenPipe))
 }
 
-/// A result whose error is only `Display` (the library's `String`s, the core's `Error`) as
-/// an `anyhow` result, to add context to.
+/// A result whose error is a message (the library's `String`s) as an `anyhow` result, to add
+/// context to. The core's `kpbev_core::Error` is an `Error` type itself and needs no
+/// conversion: `?` and `.context(..)` take it as it is.
 pub trait Msg<T> {
     fn msg(self) -> Result<T>;
 }
 
-impl<T, E: Display> Msg<T> for std::result::Result<T, E> {
+impl<T> Msg<T> for std::result::Result<T, String> {
     fn msg(self) -> Result<T> {
-        self.map_err(|e| anyhow::anyhow!("{e}"))
+        self.map_err(anyhow::Error::msg)
     }
 }
 

@@ -8,7 +8,7 @@ use clap::{Subcommand, ValueEnum};
 use kpbev::model_file::{config_json, new_random_model, preset_config, Dtype};
 use kpbev_core::{arena_bytes, Capacities, Detector, GridKind, Preset, Size};
 
-use super::{read, write, Ctx, Msg};
+use super::{read, write, Ctx};
 
 /// Model files: make a random-weight one, or describe one.
 #[derive(clap::Args)]
@@ -85,7 +85,6 @@ fn new(a: NewArgs, ctx: &Ctx) -> Result<()> {
     };
     let cfg = preset_config(p, grid, if a.compact { Size::Compact } else { Size::Paper });
     let bytes = new_random_model(&cfg, a.seed, if a.f16 { Dtype::F16 } else { Dtype::F32 })
-        .msg()
         .with_context(|| format!("making a {} model", p.name()))?;
     write(&a.out, &bytes)?;
     ctx.note(format_args!(
@@ -107,13 +106,12 @@ fn info(a: InfoArgs, ctx: &Ctx) -> Result<()> {
         max_points_per_sweep: points,
         max_detections: 500,
     };
-    let need = arena_bytes(&bytes, &caps).msg().with_context(|| file.display().to_string())?;
-    let st =
-        kpbev_core::model::safetensors::SafeTensors::parse(&bytes).msg().with_context(|| file.display().to_string())?;
+    let need = arena_bytes(&bytes, &caps).with_context(|| file.display().to_string())?;
+    let st = kpbev_core::model::safetensors::SafeTensors::parse(&bytes).with_context(|| file.display().to_string())?;
     let cfg_text = match st.metadata("kpbev.config").and_then(|d| d.root()) {
         Some(_) => {
             let mut arena = vec![0u8; need];
-            let det = Detector::new(&bytes, &caps, &mut arena).msg().with_context(|| file.display().to_string())?;
+            let det = Detector::new(&bytes, &caps, &mut arena).with_context(|| file.display().to_string())?;
             config_json(det.config())
         }
         None => String::new(),
