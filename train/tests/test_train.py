@@ -151,3 +151,28 @@ def test_plot_runs_reads_resumed_logs(tmp_path):
     plot_runs.main(["--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "plots")])
     assert (tmp_path / "plots" / "kpbev-ss.png").stat().st_size > 10_000
     assert (tmp_path / "plots" / "summary.png").exists()
+
+
+def test_card_lists_every_seed(tmp_path):
+    """card: one row per run with its best epoch's AP and the file's SHA-256."""
+    import hashlib
+    import json
+
+    from kpbev_train import card
+
+    runs = []
+    for seed, m in ((0, 0.25), (1, 0.5)):
+        run = tmp_path / f"kpbev-ss-s{seed}"
+        run.mkdir()
+        (run / "log.csv").write_text("epoch,step,loss,cls,reg,lr,elapsed_s,val_loss\n0,0,5.0,,,,,\n")
+        (run / "val.csv").write_text("epoch,epoch_s,val_loss,ap0.5,ap1.0,ap2.0,ap4.0,map,num_pred\n"
+                                     f"0,1800.0,4.0,0,0.1,0.2,0.3,{m},10\n")
+        (run / "summary.json").write_text(json.dumps({"epochs_done": 1, "epochs": 60}))
+        ap = {"0.5": 0.0, "1.0": 0.1, "2.0": 0.2, "4.0": 0.3}
+        (run / "best.json").write_text(json.dumps({"epoch": 0, "map": m, "ap": ap, "num_pred": 10}))
+        runs.append(run)
+    model = tmp_path / "m.safetensors"
+    model.write_bytes(b"abc")
+    text = card.card(model, runs)
+    assert "| kpbev-ss-s1 | 1 of 60 | 0.50 h | 0 | 0.0000 | 0.1000 | 0.2000 | 0.3000 | 0.5000 |" in text
+    assert hashlib.sha256(b"abc").hexdigest() in text
