@@ -77,6 +77,7 @@ def kpconv(q, pos, feat, idx, mask, kernel_points, weight, rho_k) -> torch.Tenso
     acc = aggregate(rows, cols, vals, q.shape[0], weight.shape[0], feat)
     return torch.einsum("kqc,kco->qo", acc, weight)
 
+
 class KPConvBn(nn.Module):
     """Unit `P`: `P.kernel_points [K, 2]` (metres), `P.weight [K, C_in, C_out]`, `P.bn`."""
 
