@@ -29,7 +29,7 @@ class ConvBn(nn.Module):
             return self.bn(anchor_conv3x3(x, self.weight, cells))
         if self.k == 1 and self.stride > 1:
             # The same products as a strided 1x1 conv, but its backward is a plain conv: the
-            # strided one's input gradient ran ~10x slower than its forward (issue 14).
+            # strided one's input gradient was far slower than its forward in oneDNN (issue 14).
             return self.bn(F.conv2d(x[:, :, :: self.stride, :: self.stride], self.weight))
         return self.bn(F.conv2d(x, self.weight, stride=self.stride, padding=self.k // 2))
 

@@ -23,7 +23,10 @@ from .data import astyx
 from .evaluate import KPBEV
 
 STEPS_PER_EPOCH = 320 // 4
-EVAL_S = 15.0  # per epoch: the val loss and, with --val-ap, the Rust core's 80 frames (CPU)
+# Per epoch: the val loss and, with --val-ap, the Rust core's 80 val frames on the CPU (measured
+# on the 2-core dev machine: 8.1 s for pointpillars-ss, 22.1 s for kppillarsbev-ms; the
+# device's 16 cores run it faster, so the slower one is an upper estimate).
+EVAL_S = 22.0
 
 
 def plan_epochs(budget_s: float, step_ms: float, val_ap: bool) -> int:

@@ -65,8 +65,9 @@ def csr(rows: torch.Tensor, cols: torch.Tensor, vals: torch.Tensor, shape: tuple
 
 def aggregate(rows, cols, vals, nq: int, nk: int, feat: torch.Tensor) -> torch.Tensor:
     """`acc [K, Q, C] = sum_m h[q, m, k] feat[idx[q, m]]` from the nonzero influences, as one
-    sparse-dense product: only the (neighbour, kernel point) pairs closer than rho_k count
-    (about 7 % of them on Astyx), and no `[Q, M, C]` gather is made (issue 14, a faster step)."""
+    sparse-dense product: only the (neighbour, kernel point) pairs closer than rho_k count (a
+    small fraction: each neighbour lies near few of the K points), and no `[Q, M, C]` gather is
+    made (issue 14, a faster step)."""
     return _SparseSum.apply(rows, cols, vals, (nk * nq, feat.shape[0]), feat).view(nk, nq, feat.shape[1])
 
 

@@ -120,7 +120,7 @@ def test_gpu_all_smoke(repo, astyx_root, tmp_path):
 
     from kpbev_train import export
     from kpbev_train.config import PRESETS
-    from kpbev_train.gpu_all import plan_epochs
+    from kpbev_train.gpu_all import EVAL_S, plan_epochs
 
     subprocess.run(["bash", str(repo / "train" / "gpu-all.sh"), "--smoke", "--out", str(tmp_path),
                     "--astyx", str(astyx_root)], check=True, capture_output=True)
@@ -130,8 +130,8 @@ def test_gpu_all_smoke(repo, astyx_root, tmp_path):
     for j in s["jobs"]:
         tensors, meta = export.read_safetensors((tmp_path / j["model"]).read_bytes())
         assert tensors and "kpbev.config" in meta
-    # The schedule fits the budget: 100 s of a 50 ms step with 15 s of evaluation an epoch.
-    assert plan_epochs(100.0, 50.0, True) == int(100 // (0.05 * 80 * 1.1 + 15))
+    # The schedule fits the budget: 100 s of a 50 ms step with the evaluation of every epoch.
+    assert plan_epochs(100.0, 50.0, True) == int(100 // (0.05 * 80 * 1.1 + EVAL_S))
     assert plan_epochs(1.0, 1000.0, False) == 1
 
 
