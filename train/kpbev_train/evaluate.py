@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 from pathlib import Path
 
@@ -16,7 +17,9 @@ from . import baseline
 from .data import astyx
 
 REPO = Path(__file__).resolve().parents[2]
-KPBEV = REPO / "target" / "release" / "kpbev"
+# The CLI that measures: `KPBEV_CLI` when set (the training queue points it at a copy, so that a
+# rebuild of target/ during a long run cannot swap the binary under it), else the release build.
+KPBEV = Path(os.environ.get("KPBEV_CLI", REPO / "target" / "release" / "kpbev"))
 
 
 def ap(kpbev: Path, root: Path, pred: Path, report: Path) -> dict:
