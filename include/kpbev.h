@@ -38,7 +38,8 @@ typedef struct kpbev_detection kpbev_detection;
 #define KPBEV_VERSION_PATCH 0
 
 /**
- * Bytes of every fixed name buffer, NUL included (names are at most 64 bytes long).
+ * Bytes of every fixed name buffer: room for the longest name (63 bytes, the core's
+ * `MAX_NAME_BYTES`) and its NUL, with spare bytes the layout keeps.
  */
 #define KPBEV_NAME_CAPACITY 72
 
@@ -117,6 +118,12 @@ enum kpbev_status {
      * passed to the call, if any, must not be used again except to re-initialise its arena.
      */
     KPBEV_PANIC = 11,
+    /**
+     * An internal invariant of the library broke (a bug: please report it, with the text of
+     * the core's error if you have it). The call did not finish: at init nothing was created;
+     * at detect the sweeps are kept, but the detector should be re-initialised.
+     */
+    KPBEV_INTERNAL = 12,
 };
 
 /**
@@ -408,9 +415,11 @@ enum kpbev_status kpbev_push_sweep(struct kpbev_detector *det,
 
 /**
  * Runs the network on the frame at `timestamp_us` seen from `ego_to_world` and writes the
- * boxes, best first, to `out[0 .. *n_out]`. `out_cap` must be at least `max_detections`
- * (else `KPBEV_OUTPUT_TOO_SMALL`, nothing computed). A NaN/∞ or non-unit pose is
- * `KPBEV_INVALID_INPUT`. The sweeps stay stored; `*n_out` is 0 on failure.
+ * boxes, best first, to `out[0 .. *n_out]` (the rest of `out[0 .. max_detections]` is
+ * zeroed). `out_cap` must be at least `max_detections` (else `KPBEV_OUTPUT_TOO_SMALL`,
+ * nothing computed). A NaN/∞ or non-unit pose, or an `out` misaligned for
+ * `kpbev_detection`, is `KPBEV_INVALID_INPUT`. The sweeps stay stored; `*n_out` is 0 on
+ * failure.
  */
 enum kpbev_status kpbev_detect(struct kpbev_detector *det,
                                uint64_t timestamp_us,

@@ -3,13 +3,13 @@
 //! poses and points taken from the bytes (raw bit patterns included, so NaN, ∞ and non-unit
 //! quaternions occur).
 
-use kpbev_core::{arena_bytes, Capacities, Detection, Detector, Pose, RadarPoint};
+use kpbev_core::{arena_bytes, Capacities, Detection, Detector, Error, Pose, RadarPoint};
 
 /// The committed tiny model of every layer kind (format version 1, f16).
 pub const MODEL: &[u8] = include_bytes!("../tests/fixtures/model-v1.safetensors");
 
-/// What each call returned: its status code (0 = OK) and, for `detect`, the boxes' bits.
-pub type Outcome = Vec<(u32, Vec<[u32; 7]>)>;
+/// What each call returned: its error (`None` = OK) and, for `detect`, the boxes' bits.
+pub type Outcome = Vec<(Option<Error>, Vec<[u32; 7]>)>;
 
 struct Bytes<'a>(&'a [u8]);
 
@@ -114,20 +114,20 @@ pub fn run_calls(data: &[u8]) -> Outcome {
                     }
                 }
                 let r = det.push_sweep(sensor, t, &s2e, &e2w, &pts);
-                outcome.push((r.err().map_or(0, |e| e.status_code()), Vec::new()));
+                outcome.push((r.err(), Vec::new()));
             }
             3 => {
                 let Some(pose) = b.pose() else { break };
                 // A short output slice now and then.
                 let len = if op & 0x80 != 0 { out.len() - 1 } else { out.len() };
                 match det.detect(t, &pose, &mut out[..len]) {
-                    Ok(n) => outcome.push((0, bits(&out[..n]))),
-                    Err(e) => outcome.push((e.status_code(), Vec::new())),
+                    Ok(n) => outcome.push((None, bits(&out[..n]))),
+                    Err(e) => outcome.push((Some(e), Vec::new())),
                 }
             }
             _ => {
                 det.reset();
-                outcome.push((0, Vec::new()));
+                outcome.push((None, Vec::new()));
             }
         }
     }

@@ -25,13 +25,15 @@ fn detector_call_sequences_never_panic_and_replay_identically() {
     for data in regressions("detector_calls").into_iter().chain(random_inputs(1, 300, 3000)) {
         let a = run_calls(&data);
         assert_eq!(a, run_calls(&data));
-        busy += a.iter().filter(|(s, d)| *s == 0 && !d.is_empty()).count();
+        busy += a.iter().filter(|(e, d)| e.is_none() && !d.is_empty()).count();
     }
     if busy == 0 {
         let mut hist = std::collections::BTreeMap::new();
         for data in random_inputs(1, 300, 3000) {
-            for (s, d) in run_calls(&data) {
-                *hist.entry((s, d.len().min(1))).or_insert(0) += 1;
+            for (e, d) in run_calls(&data) {
+                // The error's kind (its Debug text up to the payload), boxes or none.
+                let kind = e.map(|e| format!("{e:?}").split([' ', '{']).next().unwrap_or("").to_string());
+                *hist.entry((kind, d.len().min(1))).or_insert(0) += 1;
             }
         }
         eprintln!("status histogram: {hist:?}");

@@ -1,23 +1,38 @@
-//! The one error type of the core. Each variant maps 1:1 to a C status code (2..=10) and says
-//! what the caller needs to act on it. Every variant documents the state it leaves behind.
-//! It implements `core::error::Error` (hence `std::error::Error` on hosts), so `?` takes it
-//! into `Box<dyn Error>` or `anyhow::Error` as it is.
+//! The one error type of the core, and the checks of the core's internal invariants.
+//!
+//! Each variant says what the caller needs to act on it and documents the state it leaves
+//! behind (the C API numbers them: `kpbev-ffi`'s `map_error`, not the core). It implements
+//! `core::error::Error` (hence `std::error::Error` on hosts), so `?` takes it into
+//! `Box<dyn Error>` or `anyhow::Error` as it is.
+//!
+//! Errors the caller causes are typed variants. A broken internal invariant (a bug of the
+//! core, never of its input) is loud: [`Error::internal`] fires a `debug_assert!` in debug
+//! builds and gives [`Error::Internal`] in release; on the hot paths that return no `Result`,
+//! [`prefix`] / [`prefix_mut`] do the same check next to a bounded fallback.
 
 use core::fmt;
+
+/// The longest name, in bytes, anywhere in the core and its C API: what a [`Name`] holds, the
+/// longest class or preset name a model's config may have (a longer one is `BadConfig`), and
+/// the longest name the C API copies out (NUL-terminated, so 64 bytes always hold one).
+pub const MAX_NAME_BYTES: usize = 63;
 
 /// A short, fixed-capacity copy of a name (tensor, field) carried inside an error, so that an
 /// error never borrows the model bytes and never allocates.
 #[derive(Clone, Copy, PartialEq, Eq)]
 pub struct Name {
-    bytes: [u8; 64],
+    bytes: [u8; MAX_NAME_BYTES],
     len: u8,
 }
 
+// `len` is a `u8`.
+const _: () = assert!(MAX_NAME_BYTES <= u8::MAX as usize);
+
 impl Name {
     /// An empty name.
-    pub const EMPTY: Name = Name { bytes: [0; 64], len: 0 };
+    pub const EMPTY: Name = Name { bytes: [0; MAX_NAME_BYTES], len: 0 };
 
-    /// Copies `s`, truncated to 64 bytes at a character boundary.
+    /// Copies `s`, truncated to [`MAX_NAME_BYTES`] at a character boundary.
     pub fn new(s: &str) -> Name {
         let mut n = Name::EMPTY;
         n.push(s);
@@ -67,8 +82,11 @@ impl Name {
 
     /// The name as text.
     pub fn as_str(&self) -> &str {
-        let b = self.bytes.get(..self.len as usize).unwrap_or(&[]);
-        core::str::from_utf8(b).unwrap_or("")
+        // `push` keeps `len <= MAX_NAME_BYTES` and the bytes whole UTF-8 characters.
+        let b = prefix(&self.bytes, self.len as usize, "Name: length beyond its buffer");
+        let s = core::str::from_utf8(b);
+        debug_assert!(s.is_ok(), "Name: bytes are not UTF-8");
+        s.unwrap_or("")
     }
 }
 
@@ -140,46 +158,48 @@ pub enum InputFault {
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[non_exhaustive]
 pub enum Error {
-    /// C status 2. The model file is malformed: `tensor` names the tensor (or config field)
+    /// The model file is malformed: `tensor` names the tensor (or config field)
     /// at fault. Nothing was created; an existing detector is untouched.
     InvalidModel { fault: ModelFault, tensor: Name },
-    /// C status 3. The file is well-formed but asks for something this build does not run
+    /// The file is well-formed but asks for something this build does not run
     /// (a format version, preset layout, dtype mix or size beyond the core's limits).
     /// Nothing was created.
     UnsupportedModel { what: Name },
-    /// C status 4. The arena is shorter than `arena_bytes(..)`. Nothing was created.
+    /// The arena is shorter than `arena_bytes(..)`. Nothing was created.
     ArenaTooSmall { needed: usize, given: usize },
-    /// C status 5. A request exceeds a capacity fixed at init. For `push_sweep` the sweep is
+    /// A request exceeds a capacity fixed at init. For `push_sweep` the sweep is
     /// rejected and the detector is unchanged.
     CapacityExceeded { capacity: Capacity, limit: u64, requested: u64 },
-    /// C status 6. A pose is NaN, infinite or not a unit quaternion. The call changed nothing.
+    /// A pose is NaN, infinite or not a unit quaternion. The call changed nothing.
     InvalidInput { fault: InputFault },
-    /// C status 7. `sensor_id >= max_sensors`. The sweep is rejected; nothing changed.
+    /// `sensor_id >= max_sensors`. The sweep is rejected; nothing changed.
     UnknownSensor { sensor_id: u32, max_sensors: u32 },
-    /// C status 8. The sweep is older than that sensor's newest sweep. Nothing changed.
+    /// The sweep is older than that sensor's newest sweep. Nothing changed.
     OutOfOrder { sensor_id: u32, timestamp_us: u64, newest_us: u64 },
-    /// C status 9. The output slice of `detect` is shorter than `max_detections`.
+    /// The output slice of `detect` is shorter than `max_detections`.
     /// Nothing was computed; the sweeps are kept.
     OutputTooSmall { needed: usize, given: usize },
-    /// C status 10. The requested backend (e.g. a GPU adapter) is not available. Nothing was
+    /// The requested backend (e.g. a GPU adapter) is not available. Nothing was
     /// created, or the detector still runs on its previous backend.
     BackendUnavailable,
+    /// An internal invariant of the core is broken: a bug of the core, not of the caller's
+    /// input (please report it with `what`). `what` names the invariant that failed. Debug
+    /// builds stop at a `debug_assert!` before this is returned. The call that returns it
+    /// changed nothing it could not finish: a failed `new` created nothing; after a failed
+    /// `detect` the sweeps are kept, but the detector's answers are not to be trusted until
+    /// it is built again.
+    Internal { what: &'static str },
 }
 
 impl Error {
-    /// The C API status code of this error (2..=10).
-    pub fn status_code(&self) -> u32 {
-        match self {
-            Error::InvalidModel { .. } => 2,
-            Error::UnsupportedModel { .. } => 3,
-            Error::ArenaTooSmall { .. } => 4,
-            Error::CapacityExceeded { .. } => 5,
-            Error::InvalidInput { .. } => 6,
-            Error::UnknownSensor { .. } => 7,
-            Error::OutOfOrder { .. } => 8,
-            Error::OutputTooSmall { .. } => 9,
-            Error::BackendUnavailable => 10,
-        }
+    /// The error of a broken internal invariant `what`: a `debug_assert!` fails in debug
+    /// builds (so tests stop right there); release builds return [`Error::Internal`].
+    #[track_caller]
+    #[inline(never)]
+    #[cold]
+    pub fn internal(what: &'static str) -> Error {
+        debug_assert!(false, "kpbev-core internal invariant broken: {what}");
+        Error::Internal { what }
     }
 
     pub(crate) fn model(fault: ModelFault, tensor: &str) -> Error {
@@ -217,12 +237,32 @@ impl fmt::Display for Error {
                 write!(f, "output too small: room for {needed} detections needed, {given} given")
             }
             Error::BackendUnavailable => f.write_str("backend unavailable"),
+            Error::Internal { what } => write!(f, "internal error (a bug of kpbev, please report it): {what}"),
         }
     }
 }
 
 /// No variant wraps another error: `source()` is None.
 impl core::error::Error for Error {}
+
+/// `&s[..n]` on a path that returns no `Result`, where `n <= s.len()` is an internal
+/// invariant (`what` names it): a `debug_assert!` checks it in debug builds; release builds
+/// fall back to the whole of `s` (bounded: never out of the slice, never a panic).
+#[track_caller]
+#[inline(always)]
+pub(crate) fn prefix<'a, T>(s: &'a [T], n: usize, what: &'static str) -> &'a [T] {
+    debug_assert!(n <= s.len(), "kpbev-core internal invariant broken: {what} ({n} > {})", s.len());
+    s.split_at(n.min(s.len())).0
+}
+
+/// [`prefix`] for a mutable slice.
+#[track_caller]
+#[inline(always)]
+pub(crate) fn prefix_mut<'a, T>(s: &'a mut [T], n: usize, what: &'static str) -> &'a mut [T] {
+    debug_assert!(n <= s.len(), "kpbev-core internal invariant broken: {what} ({n} > {})", s.len());
+    let len = s.len();
+    s.split_at_mut(n.min(len)).0
+}
 
 #[cfg(test)]
 mod tests {
@@ -248,5 +288,60 @@ mod tests {
             std::boxed::Box::new(Error::BackendUnavailable);
         assert_eq!(boxed.to_string(), "backend unavailable");
         assert_eq!(boxed.downcast_ref::<Error>(), Some(&Error::BackendUnavailable));
+        let e = Error::Internal { what: "test invariant" };
+        assert_eq!(e.to_string(), "internal error (a bug of kpbev, please report it): test invariant");
+    }
+
+    #[test]
+    fn names_hold_max_name_bytes() {
+        let long = "n".repeat(MAX_NAME_BYTES + 10);
+        assert_eq!(Name::new(&long).as_str(), &long[..MAX_NAME_BYTES]);
+        // A character that would cross the limit is left out whole.
+        let accented = std::format!("{}é", "a".repeat(MAX_NAME_BYTES - 1));
+        assert_eq!(Name::new(&accented).as_str().len(), MAX_NAME_BYTES - 1);
+        let mut n = Name::new("layer.");
+        n.push_u32(4_294_967_295);
+        assert_eq!(n.as_str(), "layer.4294967295");
+    }
+
+    #[test]
+    fn prefixes_within_bounds_are_exact() {
+        let v = [1, 2, 3];
+        assert_eq!(prefix(&v, 2, "test"), &[1, 2]);
+        assert_eq!(prefix(&v, 3, "test"), &[1, 2, 3]);
+        let mut w = [1, 2, 3];
+        prefix_mut(&mut w, 1, "test")[0] = 9;
+        assert_eq!(w, [9, 2, 3]);
+    }
+
+    // A broken invariant stops a debug build at the `debug_assert!` ...
+    #[cfg(debug_assertions)]
+    #[test]
+    #[should_panic(expected = "internal invariant broken: test invariant")]
+    fn internal_fires_the_debug_assert() {
+        let _ = Error::internal("test invariant");
+    }
+
+    #[cfg(debug_assertions)]
+    #[test]
+    #[should_panic(expected = "internal invariant broken: test prefix (4 > 3)")]
+    fn prefix_beyond_the_slice_fires_the_debug_assert() {
+        let _ = prefix(&[1, 2, 3], 4, "test prefix");
+    }
+
+    #[cfg(debug_assertions)]
+    #[test]
+    #[should_panic(expected = "internal invariant broken: test prefix (9 > 0)")]
+    fn prefix_mut_beyond_the_slice_fires_the_debug_assert() {
+        let _ = prefix_mut::<u8>(&mut [], 9, "test prefix");
+    }
+
+    // ... and is a typed error (or a bounded fallback) in release.
+    #[cfg(not(debug_assertions))]
+    #[test]
+    fn internal_is_an_error_in_release() {
+        assert_eq!(Error::internal("test invariant"), Error::Internal { what: "test invariant" });
+        assert_eq!(prefix(&[1, 2, 3], 4, "test prefix"), &[1, 2, 3]);
+        assert_eq!(prefix_mut::<u8>(&mut [], 9, "test prefix"), &mut [] as &mut [u8]);
     }
 }

@@ -5,9 +5,9 @@
  *
  * Reaches 0..10 through the API, checks the NULL checks of every function, dead handles
  * (failed re-init, release), any arena alignment, that rejected calls change nothing, and
- * every status text. KPBEV_PANIC (11) cannot be reached through the API (no input makes the
- * library panic; the Rust test suite drives the panic boundary directly): only its text is
- * checked here. Prints "test_status: N passed, M failed" and exits non-zero on a failure.
+ * every status text. KPBEV_PANIC (11) and KPBEV_INTERNAL (12) cannot be reached through the
+ * API (no input makes the library panic or break an internal invariant; the Rust test suite
+ * drives the panic boundary and the error mapping directly): only their texts are checked here. Prints "test_status: N passed, M failed" and exits non-zero on a failure.
  */
 #define _POSIX_C_SOURCE 200809L
 
@@ -127,13 +127,14 @@ int main(int argc, char **argv) {
     make_points();
 
     /* Texts and version. */
-    for (code = 0; code <= 11; code++) {
+    for (code = 0; code <= 12; code++) {
         const char *s = kpbev_status_str(code);
         CHECK(s != NULL && strcmp(s, "unknown status") != 0);
     }
     CHECK(strcmp(kpbev_status_str(KPBEV_OK), "ok") == 0);
     CHECK(strcmp(kpbev_status_str(KPBEV_PANIC), "panic") == 0);
-    CHECK(strcmp(kpbev_status_str(12), "unknown status") == 0);
+    CHECK(strcmp(kpbev_status_str(KPBEV_INTERNAL), "internal error") == 0);
+    CHECK(strcmp(kpbev_status_str(13), "unknown status") == 0);
     CHECK(strcmp(kpbev_status_str(UINT32_MAX), "unknown status") == 0);
     CHECK(kpbev_version() ==
           (((uint32_t)KPBEV_VERSION_MAJOR << 16) | ((uint32_t)KPBEV_VERSION_MINOR << 8) | KPBEV_VERSION_PATCH));

@@ -4,8 +4,9 @@
 //! call never leaves an output undefined. The prose contract is docs/c-api.md.
 //!
 //! The functions take raw pointers but are not `unsafe fn`: their callers are C programs,
-//! bound by the header's contract, not Rust code. Each dereference goes through the checks of
-//! `boundary` and `handle`, whose safety comments state what the contract guarantees.
+//! bound by the header's contract, not Rust code. Their bodies are safe code: every pointer
+//! goes through a helper of `boundary` or `handle` (rustls-ffi's `try_ref_from_ptr!`), whose
+//! one SAFETY comment states what the contract guarantees.
 
 // The exports dereference their pointer arguments (through the checked helpers); that is the
 // point of a C API, whose callers are bound by the documented contract.
@@ -14,9 +15,9 @@
 use core::ffi::{c_char, c_void};
 use core::ptr;
 
-use kpbev_core::{Capacities, Pose, RadarPoint};
+use kpbev_core::{Capacities, Pose};
 
-use crate::boundary::{array, bytes, guard, guard_value, non_null, read, write};
+use crate::boundary::{bytes, detections_mut, guard, guard_value, non_null, radar_points, read, write};
 use crate::handle::{self, kpbev_detector, Handle};
 use crate::status::kpbev_status::{self, *};
 use crate::types::{
@@ -64,7 +65,7 @@ pub extern "C" fn kpbev_arena_size(
     caps: *const kpbev_capacities,
     out_bytes: *mut usize,
 ) -> kpbev_status {
-    guard(|| unsafe {
+    guard(|| {
         non_null(out_bytes)?;
         write(out_bytes, 0);
         let model = bytes(model, model_len)?;
@@ -91,7 +92,7 @@ pub extern "C" fn kpbev_init(
     arena_len: usize,
     out: *mut *mut kpbev_detector,
 ) -> kpbev_status {
-    guard(|| unsafe {
+    guard(|| {
         non_null(out)?;
         write(out, ptr::null_mut());
         let model = bytes(model, model_len)?;
@@ -118,7 +119,7 @@ pub extern "C" fn kpbev_init_wgpu(
     arena_len: usize,
     out: *mut *mut kpbev_detector,
 ) -> kpbev_status {
-    guard(|| unsafe {
+    guard(|| {
         non_null(out)?;
         write(out, ptr::null_mut());
         let model = bytes(model, model_len)?;
@@ -143,17 +144,16 @@ fn new_gpu(_: &[u8]) -> Result<Box<handle::Gpu>, kpbev_status> {
     Err(KPBEV_BACKEND_UNAVAILABLE)
 }
 
-/// # Safety
-/// `h` is the live handle `handle::init` just returned.
+/// Gives the handle `handle::init` just returned its GPU backend.
 #[cfg(feature = "wgpu")]
-unsafe fn attach(h: *mut kpbev_detector, gpu: Box<handle::Gpu>) {
-    if let Ok(h) = unsafe { Handle::check(h) } {
-        unsafe { h.attach_gpu(gpu) };
+fn attach(h: *mut kpbev_detector, gpu: Box<handle::Gpu>) {
+    if let Ok(h) = Handle::check(h) {
+        h.attach_gpu(gpu);
     }
 }
 
 #[cfg(not(feature = "wgpu"))]
-unsafe fn attach(_: *mut kpbev_detector, gpu: Box<handle::Gpu>) {
+fn attach(_: *mut kpbev_detector, gpu: Box<handle::Gpu>) {
     match *gpu {}
 }
 
@@ -173,21 +173,22 @@ pub extern "C" fn kpbev_push_sweep(
     points: *const kpbev_radar_point,
     n_points: usize,
 ) -> kpbev_status {
-    guard(|| unsafe {
+    guard(|| {
         let h = Handle::check(det)?;
         let sensor_to_ego: Pose = read(sensor_to_ego)?.into();
         let ego_to_world: Pose = read(ego_to_world)?.into();
-        // kpbev_radar_point has RadarPoint's layout (asserted in types.rs).
-        let points: &[RadarPoint] = array(points, n_points, KPBEV_CAPACITY_EXCEEDED)?;
+        let points = radar_points(points, n_points)?;
         h.det_mut().push_sweep(sensor_id, timestamp_us, &sensor_to_ego, &ego_to_world, points)?;
         Ok(())
     })
 }
 
 /// Runs the network on the frame at `timestamp_us` seen from `ego_to_world` and writes the
-/// boxes, best first, to `out[0 .. *n_out]`. `out_cap` must be at least `max_detections`
-/// (else `KPBEV_OUTPUT_TOO_SMALL`, nothing computed). A NaN/∞ or non-unit pose is
-/// `KPBEV_INVALID_INPUT`. The sweeps stay stored; `*n_out` is 0 on failure.
+/// boxes, best first, to `out[0 .. *n_out]` (the rest of `out[0 .. max_detections]` is
+/// zeroed). `out_cap` must be at least `max_detections` (else `KPBEV_OUTPUT_TOO_SMALL`,
+/// nothing computed). A NaN/∞ or non-unit pose, or an `out` misaligned for
+/// `kpbev_detection`, is `KPBEV_INVALID_INPUT`. The sweeps stay stored; `*n_out` is 0 on
+/// failure.
 #[no_mangle]
 pub extern "C" fn kpbev_detect(
     det: *mut kpbev_detector,
@@ -197,7 +198,7 @@ pub extern "C" fn kpbev_detect(
     out_cap: usize,
     n_out: *mut usize,
 ) -> kpbev_status {
-    guard(|| unsafe {
+    guard(|| {
         non_null(n_out)?;
         write(n_out, 0);
         let h = Handle::check(det)?;
@@ -208,13 +209,9 @@ pub extern "C" fn kpbev_detect(
         if out_cap < max {
             return Err(KPBEV_OUTPUT_TOO_SMALL);
         }
-        let boxes = h.boxes();
-        let boxes = boxes.get_mut(..max).ok_or(KPBEV_OUTPUT_TOO_SMALL)?;
+        // The core writes the caller's array in place (`Detection` has its layout).
+        let boxes = detections_mut(out, max)?;
         let n = d.detect(timestamp_us, &ego_to_world, boxes)?;
-        for (i, b) in boxes.iter().take(n).enumerate() {
-            // SAFETY: `i < n <= max <= out_cap`: inside the caller's array (contract).
-            out.add(i).write_unaligned(kpbev_detection::from(*b));
-        }
         write(n_out, n);
         Ok(())
     })
@@ -224,7 +221,7 @@ pub extern "C" fn kpbev_detect(
 /// `kpbev_detect` sees an empty frame.
 #[no_mangle]
 pub extern "C" fn kpbev_reset(det: *mut kpbev_detector) -> kpbev_status {
-    guard(|| unsafe {
+    guard(|| {
         Handle::check(det)?.det_mut().reset();
         Ok(())
     })
@@ -239,7 +236,7 @@ pub extern "C" fn kpbev_class_name(
     class_id: u32,
     out_name: *mut *const c_char,
 ) -> kpbev_status {
-    guard(|| unsafe {
+    guard(|| {
         non_null(out_name)?;
         write(out_name, ptr::null());
         let h = Handle::check(det)?;
@@ -258,7 +255,7 @@ pub extern "C" fn kpbev_class_name(
 /// the arena may be freed or reused. Calling it is optional on the CPU path.
 #[no_mangle]
 pub extern "C" fn kpbev_release(det: *mut kpbev_detector) -> kpbev_status {
-    guard(|| unsafe {
+    guard(|| {
         Handle::check(det)?.kill();
         Ok(())
     })
@@ -268,7 +265,7 @@ pub extern "C" fn kpbev_release(det: *mut kpbev_detector) -> kpbev_status {
 /// `kpbev_reset`) to `*out` (zeroed on failure).
 #[no_mangle]
 pub extern "C" fn kpbev_frame_stats(det: *const kpbev_detector, out: *mut kpbev_frame_stats) -> kpbev_status {
-    guard(|| unsafe {
+    guard(|| {
         non_null(out)?;
         write(out, kpbev_frame_stats::default());
         let h = Handle::check(det)?;
@@ -281,7 +278,7 @@ pub extern "C" fn kpbev_frame_stats(det: *const kpbev_detector, out: *mut kpbev_
 /// capacities) to `*out` (zeroed on failure).
 #[no_mangle]
 pub extern "C" fn kpbev_model_info(det: *const kpbev_detector, out: *mut kpbev_model_info) -> kpbev_status {
-    guard(|| unsafe {
+    guard(|| {
         non_null(out)?;
         write(out, kpbev_model_info::default());
         let d = Handle::check(det)?.det();
@@ -300,7 +297,7 @@ pub extern "C" fn kpbev_set_clock(
     now_ns: Option<unsafe extern "C" fn(ctx: *mut c_void) -> u64>,
     ctx: *mut c_void,
 ) -> kpbev_status {
-    guard(|| unsafe {
+    guard(|| {
         let h = Handle::check(det)?;
         let now_ns = now_ns.ok_or(KPBEV_NULL_ARGUMENT)?;
         h.clock().set(now_ns, ctx);
@@ -312,7 +309,7 @@ pub extern "C" fn kpbev_set_clock(
 /// `*out` (zeroed on failure).
 #[no_mangle]
 pub extern "C" fn kpbev_stage_times(det: *const kpbev_detector, out: *mut kpbev_stage_times) -> kpbev_status {
-    guard(|| unsafe {
+    guard(|| {
         non_null(out)?;
         write(out, kpbev_stage_times::default());
         let h = Handle::check(det)?;

@@ -1,9 +1,19 @@
 //! The panic boundary every export runs behind, and the pointer checks every export makes.
+//!
+//! The helpers below turn the raw pointers of a C call into values and references, in the
+//! manner of rustls-ffi's `try_ref_from_ptr!`: each checks what can be checked (NULL, length,
+//! alignment) and states, in its one SAFETY comment, what the C contract (docs/c-api.md)
+//! guarantees beyond that. They are safe functions because their only callers are the exports,
+//! whose pointer arguments come from C callers bound by that contract; the export bodies are
+//! then safe code. Not for pointers of any other origin.
 
 use core::panic::AssertUnwindSafe;
 use std::panic::catch_unwind;
 
+use kpbev_core::{Detection, RadarPoint};
+
 use crate::status::kpbev_status::{self, *};
+use crate::types::{kpbev_detection, kpbev_radar_point};
 
 /// Runs `f`, turning its `Err` into that status and a panic into `KPBEV_PANIC`: nothing
 /// unwinds into C. `AssertUnwindSafe`: after a panic the only state left behind is the
@@ -30,59 +40,81 @@ pub fn non_null<T>(p: *const T) -> Result<(), kpbev_status> {
     }
 }
 
-/// Copies the value behind a caller's pointer (any alignment).
-///
-/// # Safety
-/// A non-NULL `p` points to a readable, initialised `T`.
-pub unsafe fn read<T: Copy>(p: *const T) -> Result<T, kpbev_status> {
+/// A copy of the caller's value behind `p` (any alignment); `KPBEV_NULL_ARGUMENT` for NULL.
+pub fn read<T: Copy>(p: *const T) -> Result<T, kpbev_status> {
     non_null(p)?;
-    // SAFETY: not NULL (checked) and readable (contract); `read_unaligned` needs no alignment.
+    // SAFETY: not NULL (checked); the C contract: an input pointer points to an initialised,
+    // readable `T`, unchanged during the call. `read_unaligned` needs no alignment.
     Ok(unsafe { p.read_unaligned() })
 }
 
-/// Stores `v` behind a caller's pointer (any alignment) when `p` is not NULL.
-///
-/// # Safety
-/// A non-NULL `p` points to writable memory of a `T`.
-pub unsafe fn write<T>(p: *mut T, v: T) {
+/// Stores `v` behind the caller's output pointer `p` (any alignment) when `p` is not NULL.
+pub fn write<T>(p: *mut T, v: T) {
     if !p.is_null() {
-        // SAFETY: not NULL (checked) and writable (contract).
+        // SAFETY: not NULL (checked); the C contract: an output pointer points to writable
+        // memory of a `T` that nothing else uses during the call. No alignment needed.
         unsafe { p.write_unaligned(v) };
     }
 }
 
-/// The caller's bytes `p .. p + len`.
-///
-/// # Safety
-/// A non-NULL `p` points to `len` readable bytes that stay unchanged during the call.
-pub unsafe fn bytes<'a>(p: *const u8, len: usize) -> Result<&'a [u8], kpbev_status> {
+/// The caller's bytes `p .. p + len` (any alignment); `KPBEV_NULL_ARGUMENT` for NULL,
+/// `KPBEV_INVALID_MODEL` for a length no buffer can have.
+pub fn bytes<'a>(p: *const u8, len: usize) -> Result<&'a [u8], kpbev_status> {
     non_null(p)?;
     if len > isize::MAX as usize {
         // No real buffer is that long.
         return Err(KPBEV_INVALID_MODEL);
     }
-    // SAFETY: not NULL, `len` readable bytes (contract), `len <= isize::MAX`.
+    // SAFETY: not NULL (checked), `len <= isize::MAX` (checked); the C contract: `len`
+    // readable bytes that stay unchanged during the call, which is as long as `'a` is used.
     Ok(unsafe { core::slice::from_raw_parts(p, len) })
 }
 
-/// The caller's array `p[0 .. n]` as a slice of `U`, a type with `T`'s layout. An empty
-/// array may be NULL; a non-empty one is `KPBEV_NULL_ARGUMENT` when NULL, `too_long` when
-/// its byte length cannot exist, and `KPBEV_INVALID_INPUT` when misaligned.
-///
-/// # Safety
-/// A non-NULL `p` points to `n` initialised `T`s, unchanged during the call; `U` has the
-/// size, alignment and field layout of `T` (asserted at compile time where used).
-pub unsafe fn array<'a, T, U>(p: *const T, n: usize, too_long: kpbev_status) -> Result<&'a [U], kpbev_status> {
+/// `p` as a pointer to `n` elements of `T` that may be turned into a slice: `Ok(None)` for
+/// an empty array (NULL allowed), `KPBEV_NULL_ARGUMENT` for a NULL non-empty one, `too_long`
+/// when its byte length cannot exist, `KPBEV_INVALID_INPUT` when misaligned for `T`.
+fn checked_array<T>(p: *const T, n: usize, too_long: kpbev_status) -> Result<Option<*const T>, kpbev_status> {
     if n == 0 {
-        return Ok(&[]);
+        return Ok(None);
     }
     non_null(p)?;
     if n > isize::MAX as usize / core::mem::size_of::<T>().max(1) {
         return Err(too_long);
     }
-    if !(p as usize).is_multiple_of(core::mem::align_of::<U>()) {
+    if !(p as usize).is_multiple_of(core::mem::align_of::<T>()) {
         return Err(KPBEV_INVALID_INPUT);
     }
-    // SAFETY: not NULL, aligned, `n` elements of the same layout (contract), size in range.
-    Ok(unsafe { core::slice::from_raw_parts(p.cast::<U>(), n) })
+    Ok(Some(p))
+}
+
+/// The caller's points `p[0 .. n]` read in place as the core's `RadarPoint`s (the same
+/// layout: asserted in types.rs). An empty array may be NULL; else `KPBEV_NULL_ARGUMENT` for
+/// NULL, `KPBEV_CAPACITY_EXCEEDED` for a length that cannot exist, `KPBEV_INVALID_INPUT` when
+/// misaligned.
+pub fn radar_points<'a>(p: *const kpbev_radar_point, n: usize) -> Result<&'a [RadarPoint], kpbev_status> {
+    let Some(p) = checked_array(p, n, KPBEV_CAPACITY_EXCEEDED)? else { return Ok(&[]) };
+    // SAFETY: not NULL, aligned, byte length in range (checked by `checked_array`);
+    // `kpbev_radar_point` and `RadarPoint` have one layout (const asserts in types.rs); the C
+    // contract: `n` initialised points, unchanged during the call.
+    Ok(unsafe { core::slice::from_raw_parts(p.cast::<RadarPoint>(), n) })
+}
+
+/// The caller's output array `p[0 .. n]`, zeroed, as the core's `Detection`s to be written in
+/// place (the same layout: asserted in types.rs). `KPBEV_NULL_ARGUMENT` for NULL (even when
+/// empty), `KPBEV_OUTPUT_TOO_SMALL` for a length that cannot exist, `KPBEV_INVALID_INPUT`
+/// when misaligned. Zeroing first makes every element initialised whatever the caller's
+/// memory held (a C array on the stack is not), so the slice is a valid `[Detection]`.
+pub fn detections_mut<'a>(p: *mut kpbev_detection, n: usize) -> Result<&'a mut [Detection], kpbev_status> {
+    non_null(p)?;
+    let Some(p) = checked_array(p.cast_const(), n, KPBEV_OUTPUT_TOO_SMALL)? else { return Ok(&mut []) };
+    let p = p.cast::<Detection>().cast_mut();
+    // SAFETY: not NULL, aligned, byte length in range (checked); `kpbev_detection` and
+    // `Detection` have one layout of plain `f32`/`u32` fields, for which zero bytes are a
+    // valid value (const asserts in types.rs); the C contract: `n <= out_cap` writable
+    // elements that nothing else reads or writes during the call, which is as long as `'a`
+    // is used.
+    unsafe {
+        core::ptr::write_bytes(p, 0, n);
+        Ok(core::slice::from_raw_parts_mut(p, n))
+    }
 }

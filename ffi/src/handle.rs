@@ -3,8 +3,12 @@
 //!
 //! ```text
 //! caller's arena (any address)
-//! | pad < align | kpbev_detector (magic, clock, names, boxes, Detector) | core arena ... |
+//! | pad < align | kpbev_detector (magic, clock, names, Detector) | core arena ... |
 //! ```
+//!
+//! [`init`] and the methods of a checked [`Handle`] are safe functions for the exports: each
+//! states in one SAFETY comment what the C contract (docs/c-api.md) guarantees about the
+//! caller's arena and handle pointer.
 //!
 //! Every field is reached through raw-pointer projections (`addr_of!((*h).f.field)`), never
 //! through a `&mut kpbev_detector` of the whole handle: the `Detector` holds a shared
@@ -16,8 +20,8 @@ use core::ffi::{c_char, c_void};
 use core::mem::{align_of, offset_of, size_of};
 use core::ptr::{self, addr_of, addr_of_mut};
 
-use kpbev_core::model::config::{MAX_CLASSES, MAX_DETECTIONS_LIMIT};
-use kpbev_core::{Capacities, Clock, Config, Detection, Detector};
+use kpbev_core::model::config::MAX_CLASSES;
+use kpbev_core::{Capacities, Clock, Config, Detector};
 
 use crate::status::kpbev_status::{self, *};
 use crate::types::{copy_name, KPBEV_NAME_CAPACITY};
@@ -84,9 +88,6 @@ struct Fields {
     clock: FfiClock,
     /// NUL-terminated copies of the class names (`kpbev_class_name` returns pointers here).
     names: [[c_char; KPBEV_NAME_CAPACITY]; MAX_CLASSES],
-    /// Where `kpbev_detect` lets the core write its boxes before converting them into the
-    /// caller's `kpbev_detection` array (the core's `Detection` has no C layout).
-    boxes: [Detection; MAX_DETECTIONS_LIMIT as usize],
     det: Detector<'static>,
 }
 
@@ -134,21 +135,15 @@ pub fn arena_size(core_bytes: usize) -> Result<usize, kpbev_status> {
     core_bytes.checked_add(HANDLE_BYTES).ok_or(KPBEV_CAPACITY_EXCEEDED)
 }
 
-/// Builds a detector in the caller's arena and returns its handle.
+/// Builds a detector in the caller's arena `base .. base + len` (a non-NULL pointer from the
+/// C caller of `kpbev_init`) and returns its handle.
 ///
 /// First clears the magic word of any handle already at the arena's front (re-initialising
 /// an arena ends the detector that was in it), then validates the model and the size, zeroes
-/// the whole arena and writes the handle.
-///
-/// # Safety
-/// `base .. base + len` is writable memory that the caller does not touch otherwise and that
-/// outlives the detector without moving (the C contract of `kpbev_init`).
-pub unsafe fn init(
-    model: &[u8],
-    caps: &Capacities,
-    base: *mut u8,
-    len: usize,
-) -> Result<*mut kpbev_detector, kpbev_status> {
+/// the whole arena and writes the handle. Its unsafe blocks rely on the C contract of
+/// `kpbev_init`: `base .. base + len` is writable memory that the caller does not touch
+/// otherwise and that outlives the detector without moving.
+pub fn init(model: &[u8], caps: &Capacities, base: *mut u8, len: usize) -> Result<*mut kpbev_detector, kpbev_status> {
     let pad = pad(base);
     // A GPU handle that lived here ends now: free its backend (its detector, in this arena,
     // is never used again: the magic is cleared below and the arena zeroed or left dead).
@@ -188,7 +183,6 @@ pub unsafe fn init(
         let h = base.add(pad).cast::<kpbev_detector>();
         addr_of_mut!((*h).f.clock).write(FfiClock::none());
         addr_of_mut!((*h).f.names).write(names);
-        addr_of_mut!((*h).f.boxes).write([Detection::default(); MAX_DETECTIONS_LIMIT as usize]);
         addr_of_mut!((*h).f.det).write(det);
         // The detector reads its clock through this reference; `kpbev_set_clock` updates the
         // `Cell`s behind it. Both live in the handle and die with it.
@@ -209,101 +203,86 @@ fn class_names(cfg: &Config) -> [[c_char; KPBEV_NAME_CAPACITY]; MAX_CLASSES] {
     names
 }
 
-/// A checked handle: not NULL, aligned, and carrying the magic word of a live detector.
+/// A checked handle: not NULL, aligned, and carrying the magic word of a live detector. Made
+/// only by [`Handle::check`], from a handle pointer of a C caller.
 #[derive(Clone, Copy)]
 pub struct Handle(*mut kpbev_detector);
 
 impl Handle {
-    /// Checks `p`: `KPBEV_NULL_ARGUMENT` for NULL, `KPBEV_INVALID_INPUT` for a misaligned
-    /// pointer or one whose magic word is not that of a live detector.
-    ///
-    /// # Safety
-    /// A non-NULL, aligned `p` points to readable memory of a handle's size (what `kpbev_init`
-    /// returned into an arena that still exists). The magic check catches handles that were
-    /// released, re-initialised or never initialised, not arbitrary pointers.
-    pub unsafe fn check(p: *const kpbev_detector) -> Result<Handle, kpbev_status> {
+    /// Checks the caller's handle pointer `p`: `KPBEV_NULL_ARGUMENT` for NULL,
+    /// `KPBEV_INVALID_INPUT` for a misaligned pointer or one whose magic word is not that of a
+    /// live detector. The magic check catches handles that were released, re-initialised or
+    /// never initialised, not arbitrary pointers.
+    pub fn check(p: *const kpbev_detector) -> Result<Handle, kpbev_status> {
         if p.is_null() {
             return Err(KPBEV_NULL_ARGUMENT);
         }
         if !(p as usize).is_multiple_of(align_of::<kpbev_detector>()) {
             return Err(KPBEV_INVALID_INPUT);
         }
-        // SAFETY: aligned, and readable by the contract above.
+        // SAFETY: not NULL and aligned (checked); the C contract: a handle pointer is what
+        // `kpbev_init` returned into an arena that still exists, so a handle's bytes are
+        // readable there (zeroed or a handle's, never uninitialised: init zeroes the arena).
         if unsafe { addr_of!((*p).f.magic).read() } != MAGIC {
             return Err(KPBEV_INVALID_INPUT);
         }
         Ok(Handle(p.cast_mut()))
     }
 
-    /// The detector, for mutation.
-    ///
-    /// # Safety
-    /// The handle is live (checked) and no other reference to its detector exists (one thread
-    /// at a time, per the C contract; within one export the reference is used once).
-    pub unsafe fn det_mut<'h>(self) -> &'h mut Detector<'static> {
+    /// The detector, for mutation (once per export).
+    pub fn det_mut<'h>(self) -> &'h mut Detector<'static> {
+        // SAFETY: a live handle (checked); the C contract: one thread at a time uses a
+        // detector, and each export takes this reference once and drops it before returning,
+        // so no other reference to the detector exists meanwhile. A field projection: the
+        // `clock` beside it, which the detector reads, is not claimed.
         unsafe { &mut *addr_of_mut!((*self.0).f.det) }
     }
 
     /// The detector, for reading.
-    ///
-    /// # Safety
-    /// The handle is live and not used mutably meanwhile.
-    pub unsafe fn det<'h>(self) -> &'h Detector<'static> {
+    pub fn det<'h>(self) -> &'h Detector<'static> {
+        // SAFETY: a live handle (checked); one thread at a time (C contract), and the exports
+        // that read do not mutate it meanwhile.
         unsafe { &*addr_of!((*self.0).f.det) }
     }
 
-    /// The scratch boxes.
-    ///
-    /// # Safety
-    /// As `det_mut`; the boxes are a field apart from the detector.
-    pub unsafe fn boxes<'h>(self) -> &'h mut [Detection] {
-        unsafe { &mut *addr_of_mut!((*self.0).f.boxes) }
-    }
-
     /// The clock.
-    ///
-    /// # Safety
-    /// The handle is live.
-    pub unsafe fn clock<'h>(self) -> &'h FfiClock {
+    pub fn clock<'h>(self) -> &'h FfiClock {
+        // SAFETY: a live handle (checked); the clock is only ever shared (its `Cell`s mutate).
         unsafe { &*addr_of!((*self.0).f.clock) }
     }
 
     /// The NUL-terminated name of class `id` (within `MAX_CLASSES`), if any.
-    ///
-    /// # Safety
-    /// The handle is live.
-    pub unsafe fn name(self, id: usize) -> Option<*const c_char> {
+    pub fn name(self, id: usize) -> Option<*const c_char> {
+        // SAFETY: a live handle (checked); the names are written once at init, then only read.
         unsafe { (*addr_of!((*self.0).f.names)).get(id).map(|n| n.as_ptr()) }
     }
 
-    /// Hands the detector's CNN to `gpu`, which the handle owns from now on.
-    ///
-    /// # Safety
-    /// As `det_mut`; the handle owns no GPU backend yet.
+    /// Hands the detector's CNN to `gpu`, which the handle owns from now on. Called once, by
+    /// `kpbev_init_wgpu` on the handle `init` just made (whose address `init` removed from the
+    /// registry), so the handle owns no GPU backend yet.
     #[cfg(feature = "wgpu")]
-    pub unsafe fn attach_gpu(self, gpu: Box<Gpu>) {
+    pub fn attach_gpu(self, gpu: Box<Gpu>) {
         let raw = Box::into_raw(gpu);
-        GPUS.lock().unwrap_or_else(|e| e.into_inner()).push((self.0 as usize, raw as usize));
+        let mut gpus = GPUS.lock().unwrap_or_else(|e| e.into_inner());
+        debug_assert!(gpus.iter().all(|&(a, _)| a != self.0 as usize), "attach_gpu: the handle has a GPU");
+        gpus.push((self.0 as usize, raw as usize));
+        drop(gpus);
         // SAFETY: `raw` is a fresh, unique heap object; the detector's `'static` borrow of it
         // ends (clear_backbone in `kill`, or the handle's death on re-init) before the box is
         // freed, and nothing else uses it.
-        unsafe { self.det_mut().set_backbone(&mut *raw) };
+        self.det_mut().set_backbone(unsafe { &mut *raw });
     }
 
     /// Ends the handle's life: later calls with it return `KPBEV_INVALID_INPUT`. Frees the
     /// GPU backend it owns, if any.
-    ///
-    /// # Safety
-    /// The handle is live.
-    pub unsafe fn kill(self) {
-        unsafe {
-            addr_of_mut!((*self.0).f.magic).write(0);
-            if let Some(gpu) = take_gpu(self.0) {
-                self.det_mut().clear_backbone();
-                // SAFETY: made by `Box::into_raw` in `attach_gpu` and just taken out of the
-                // registry (so freed once), after the detector stopped borrowing it.
-                drop(Box::from_raw(gpu));
-            }
+    pub fn kill(self) {
+        // SAFETY: a live handle (checked): its magic word is writable, aligned memory.
+        unsafe { addr_of_mut!((*self.0).f.magic).write(0) };
+        if let Some(gpu) = take_gpu(self.0) {
+            self.det_mut().clear_backbone();
+            // SAFETY: made by `Box::into_raw` in `attach_gpu` and just taken out of the
+            // registry (so freed once), after the detector stopped borrowing it.
+            drop(unsafe { Box::from_raw(gpu) });
         }
     }
 }

@@ -6,14 +6,16 @@
 //! this crate; `tests/header.rs` fails when regenerating changes it).
 //!
 //! The detector lives inside the caller's arena, so the CPU path allocates nothing: the
-//! handle (`kpbev_detector`: the core's `Detector`, the clock, NUL-terminated class names and
-//! a box buffer) sits at the arena's aligned front and the core's plan fills the rest. The
-//! contract for C callers (lifecycle, threading, ownership, every status) is
+//! handle (`kpbev_detector`: the core's `Detector`, the clock and NUL-terminated class names)
+//! sits at the arena's aligned front and the core's plan fills the rest; `kpbev_detect` lets
+//! the core write the caller's box array in place (`Detection` has `kpbev_detection`'s
+//! layout). The contract for C callers (lifecycle, threading, ownership, every status) is
 //! `docs/c-api.md`; `handle.rs` holds the safety argument for the one lifetime this crate
 //! invents (the arena borrowed as `'static`).
 //!
-//! This is the only crate of the workspace with `unsafe`; every `unsafe` block says why it
-//! holds.
+//! This is the only crate of the workspace with `unsafe`, and only in the helpers of
+//! `boundary.rs` and `handle.rs` (one SAFETY comment each, stating what the C contract
+//! guarantees): the export bodies of `api.rs` are safe code.
 #![warn(unsafe_op_in_unsafe_fn)]
 
 mod api;
@@ -25,7 +27,7 @@ mod types;
 pub use api::*;
 pub use boundary::guard;
 pub use handle::{kpbev_detector, HANDLE_BYTES, MAGIC};
-pub use status::kpbev_status;
+pub use status::{kpbev_status, map_error};
 pub use types::*;
 
 /// Major version of the header; `kpbev_version() >> 16` of a matching library.

@@ -1,6 +1,6 @@
-//! The numbered status codes of the C API and their texts. `0` is success; `2..=10` are the
-//! core's `Error` variants one to one (`Error::status_code`); `1` and `11` belong to the FFI
-//! layer. Append only: a code never changes its number.
+//! The numbered status codes of the C API, their texts, and [`map_error`]: the numbers live
+//! here, not in the core. `0` is success; `2..=10` and `12` are the core's `Error` variants one
+//! to one; `1` and `11` belong to the FFI layer. Append only: a code never changes its number.
 
 use core::ffi::c_char;
 
@@ -43,30 +43,35 @@ pub enum kpbev_status {
     /// A Rust panic was caught at the API boundary (a bug: please report it). The detector
     /// passed to the call, if any, must not be used again except to re-initialise its arena.
     KPBEV_PANIC = 11,
+    /// An internal invariant of the library broke (a bug: please report it, with the text of
+    /// the core's error if you have it). The call did not finish: at init nothing was created;
+    /// at detect the sweeps are kept, but the detector should be re-initialised.
+    KPBEV_INTERNAL = 12,
 }
 
 use kpbev_status::*;
 
-impl kpbev_status {
-    /// The status of a core error: its `status_code` (2..=10), one to one.
-    pub fn from_error(e: &Error) -> kpbev_status {
-        match e.status_code() {
-            2 => KPBEV_INVALID_MODEL,
-            3 => KPBEV_UNSUPPORTED_MODEL,
-            4 => KPBEV_ARENA_TOO_SMALL,
-            5 => KPBEV_CAPACITY_EXCEEDED,
-            6 => KPBEV_INVALID_INPUT,
-            7 => KPBEV_UNKNOWN_SENSOR,
-            8 => KPBEV_OUT_OF_ORDER,
-            9 => KPBEV_OUTPUT_TOO_SMALL,
-            10 => KPBEV_BACKEND_UNAVAILABLE,
-            // `Error` is non-exhaustive: a variant added to the core gets a new code there and
-            // a new status here (tests/status.rs checks every known variant). Until then the
-            // closest honest answer is "the input was rejected".
-            _ => KPBEV_INVALID_INPUT,
-        }
+/// The status of a core error, one to one (rustls-ffi's `map_error`).
+pub fn map_error(e: &Error) -> kpbev_status {
+    match e {
+        Error::InvalidModel { .. } => KPBEV_INVALID_MODEL,
+        Error::UnsupportedModel { .. } => KPBEV_UNSUPPORTED_MODEL,
+        Error::ArenaTooSmall { .. } => KPBEV_ARENA_TOO_SMALL,
+        Error::CapacityExceeded { .. } => KPBEV_CAPACITY_EXCEEDED,
+        Error::InvalidInput { .. } => KPBEV_INVALID_INPUT,
+        Error::UnknownSensor { .. } => KPBEV_UNKNOWN_SENSOR,
+        Error::OutOfOrder { .. } => KPBEV_OUT_OF_ORDER,
+        Error::OutputTooSmall { .. } => KPBEV_OUTPUT_TOO_SMALL,
+        Error::BackendUnavailable => KPBEV_BACKEND_UNAVAILABLE,
+        Error::Internal { .. } => KPBEV_INTERNAL,
+        // `Error` is non-exhaustive: a variant the core adds gets its own status here (the
+        // tests map every known variant). Until then it is this library's fault, not the
+        // caller's: an internal error.
+        _ => KPBEV_INTERNAL,
     }
+}
 
+impl kpbev_status {
     /// The NUL-terminated text of a status code; any value, unknown ones included.
     pub fn text(code: u32) -> &'static core::ffi::CStr {
         match code {
@@ -82,6 +87,7 @@ impl kpbev_status {
             9 => c"output too small",
             10 => c"backend unavailable",
             11 => c"panic",
+            12 => c"internal error",
             _ => c"unknown status",
         }
     }
@@ -94,6 +100,6 @@ impl kpbev_status {
 
 impl From<Error> for kpbev_status {
     fn from(e: Error) -> kpbev_status {
-        kpbev_status::from_error(&e)
+        map_error(&e)
     }
 }

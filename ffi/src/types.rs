@@ -7,7 +7,8 @@ use core::ffi::c_char;
 use kpbev_core::model::config::{MAX_CLASSES, MAX_DETECTIONS_LIMIT, MAX_SCALES};
 use kpbev_core::{Capacities, Config, Detection, FrameStats, Pose, Precision, RadarPoint, Renderer, StageTimes};
 
-/// Bytes of every fixed name buffer, NUL included (names are at most 64 bytes long).
+/// Bytes of every fixed name buffer: room for the longest name (63 bytes, the core's
+/// `MAX_NAME_BYTES`) and its NUL, with spare bytes the layout keeps.
 pub const KPBEV_NAME_CAPACITY: usize = 72;
 /// Most scales a model renders: the length of the per-scale arrays.
 pub const KPBEV_MAX_SCALES: usize = 4;
@@ -16,6 +17,8 @@ pub const KPBEV_MAX_CLASSES: usize = 16;
 /// Largest `max_detections` a detector accepts.
 pub const KPBEV_MAX_DETECTIONS: u32 = 500;
 
+// Every name the core holds fits, NUL-terminated.
+const _: () = assert!(KPBEV_NAME_CAPACITY > kpbev_core::error::MAX_NAME_BYTES);
 const _: () = assert!(KPBEV_MAX_SCALES == MAX_SCALES);
 const _: () = assert!(KPBEV_MAX_CLASSES == MAX_CLASSES);
 const _: () = assert!(KPBEV_MAX_DETECTIONS == MAX_DETECTIONS_LIMIT);
@@ -114,6 +117,20 @@ pub struct kpbev_detection {
     /// Index into the model's classes (`kpbev_class_name`).
     pub class_id: u32,
 }
+
+// `kpbev_detect` lets the core write the caller's array in place: same layout, field by field.
+const _: () = {
+    use core::mem::{align_of, offset_of, size_of};
+    assert!(size_of::<kpbev_detection>() == 28 && size_of::<Detection>() == 28);
+    assert!(align_of::<kpbev_detection>() == align_of::<Detection>());
+    assert!(offset_of!(kpbev_detection, x) == offset_of!(Detection, x));
+    assert!(offset_of!(kpbev_detection, y) == offset_of!(Detection, y));
+    assert!(offset_of!(kpbev_detection, yaw) == offset_of!(Detection, yaw));
+    assert!(offset_of!(kpbev_detection, length) == offset_of!(Detection, length));
+    assert!(offset_of!(kpbev_detection, width) == offset_of!(Detection, width));
+    assert!(offset_of!(kpbev_detection, score) == offset_of!(Detection, score));
+    assert!(offset_of!(kpbev_detection, class_id) == offset_of!(Detection, class_id));
+};
 
 impl From<Detection> for kpbev_detection {
     fn from(d: Detection) -> kpbev_detection {

@@ -289,3 +289,40 @@ fn names_info_and_clock() {
     assert_eq!(kpbev_frame_stats(d.det, &mut st), KPBEV_OK);
     assert_eq!(st, kpbev_frame_stats::default());
 }
+
+/// `kpbev_detect` writes the caller's array in place: the boxes, then zeros up to
+/// `max_detections`, nothing beyond; a misaligned array is `KPBEV_INVALID_INPUT` and changes
+/// nothing, after which the same frame gives the same boxes.
+#[test]
+fn detect_writes_the_callers_array_in_place() {
+    let (_, model) = &models()[0];
+    let mut d = CDet::new(model, &CAPS);
+    assert_eq!(d.push(0, 10, &IDENTITY, &IDENTITY, &synthetic_points()), KPBEV_OK);
+    let max = CAPS.max_detections as usize;
+    let junk = kpbev_detection { x: 7.0, y: 7.0, yaw: 7.0, length: 7.0, width: 7.0, score: 7.0, class_id: 7 };
+    let mut out = vec![junk; max + 5];
+    let mut n = usize::MAX;
+    assert_eq!(kpbev_detect(d.det, 10, &IDENTITY, out.as_mut_ptr(), out.len(), &mut n), KPBEV_OK);
+    assert!(n > 0, "no boxes");
+    let (_, want) = d.detect(10, &IDENTITY, max);
+    assert_eq!(bits(&out[..n]), bits(&want));
+    assert!(out[n..max].iter().all(|b| *b == kpbev_detection::default()));
+    assert!(out[max..].iter().all(|b| *b == junk));
+    // A frame without points: no boxes, the whole of out[0 .. max] zeroed.
+    assert_eq!(kpbev_reset(d.det), KPBEV_OK);
+    out.fill(junk);
+    assert_eq!(kpbev_detect(d.det, 10, &IDENTITY, out.as_mut_ptr(), out.len(), &mut n), KPBEV_OK);
+    assert_eq!(n, 0);
+    assert!(out[..max].iter().all(|b| *b == kpbev_detection::default()));
+    assert!(out[max..].iter().all(|b| *b == junk));
+    assert_eq!(d.push(0, 10, &IDENTITY, &IDENTITY, &synthetic_points()), KPBEV_OK);
+
+    // The same array one byte off: rejected before anything is computed or written.
+    let mut raw = vec![0u32; 7 * (max + 1) + 1];
+    let odd = unsafe { raw.as_mut_ptr().cast::<u8>().add(1) }.cast::<kpbev_detection>();
+    let mut n = usize::MAX;
+    assert_eq!(kpbev_detect(d.det, 10, &IDENTITY, odd, max, &mut n), KPBEV_INVALID_INPUT);
+    assert_eq!(n, 0);
+    assert!(raw.iter().all(|&w| w == 0));
+    assert_eq!(bits(&d.detect(10, &IDENTITY, max).1), bits(&want));
+}

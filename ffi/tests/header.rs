@@ -52,6 +52,7 @@ fn header_declares_the_contract() {
         "struct kpbev_stage_times {",
         "struct kpbev_model_info {",
         "KPBEV_PANIC = 11",
+        "KPBEV_INTERNAL = 12",
         "uint32_t kpbev_version(void);",
         "const char *kpbev_status_str(uint32_t status);",
         "enum kpbev_status kpbev_arena_size(",

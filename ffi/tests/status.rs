@@ -1,5 +1,5 @@
-//! Statuses: the core's errors map one to one onto 2..=10, every code has a text, every
-//! pointer argument is NULL-checked, and a panic becomes `KPBEV_PANIC`.
+//! Statuses: the core's errors map one to one onto 2..=10 and 12 (`map_error`), every code
+//! has a text, every pointer argument is NULL-checked, and a panic becomes `KPBEV_PANIC`.
 
 use std::ffi::c_void;
 use std::ptr;
@@ -24,26 +24,28 @@ fn core_errors_map_one_to_one() {
         (Error::OutOfOrder { sensor_id: 0, timestamp_us: 1, newest_us: 2 }, KPBEV_OUT_OF_ORDER),
         (Error::OutputTooSmall { needed: 2, given: 1 }, KPBEV_OUTPUT_TOO_SMALL),
         (Error::BackendUnavailable, KPBEV_BACKEND_UNAVAILABLE),
+        (Error::Internal { what: "w" }, KPBEV_INTERNAL),
     ];
     let mut seen = Vec::new();
     for (e, s) in cases {
-        assert_eq!(kpbev_status::from_error(&e), s, "{e}");
-        assert_eq!(s as u32, e.status_code(), "{e}");
+        assert_eq!(map_error(&e), s, "{e}");
+        assert_eq!(kpbev_status::from(e), s, "{e}");
         seen.push(s as u32);
     }
-    assert_eq!(seen, (2..=10).collect::<Vec<u32>>());
+    assert_eq!(seen, (2..=10).chain([12]).collect::<Vec<u32>>());
 }
 
 #[test]
 fn every_code_has_a_text() {
-    let texts: Vec<&str> = (0..=11).map(text).collect();
+    let texts: Vec<&str> = (0..=12).map(text).collect();
     assert_eq!(texts[0], "ok");
     assert_eq!(texts[11], "panic");
+    assert_eq!(texts[12], "internal error");
     for (i, t) in texts.iter().enumerate() {
         assert_ne!(*t, "unknown status", "code {i}");
         assert_eq!(texts.iter().filter(|u| *u == t).count(), 1, "{t} twice");
     }
-    for code in [12, 100, u32::MAX] {
+    for code in [13, 100, u32::MAX] {
         assert_eq!(text(code), "unknown status");
     }
 }

@@ -41,6 +41,12 @@ create_exception!(
     "The output has room for fewer than max_detections boxes. C status 9."
 );
 create_exception!(kpbev, BackendUnavailableError, Error, "The requested backend is not available. C status 10.");
+create_exception!(
+    kpbev,
+    InternalError,
+    Error,
+    "An internal invariant of the core broke: a bug of kpbev, please report it. C status 12."
+);
 
 /// The Python exception of a core error, with the core's message.
 pub fn core_err(e: CoreError) -> PyErr {
@@ -55,6 +61,7 @@ pub fn core_err(e: CoreError) -> PyErr {
         CoreError::OutOfOrder { .. } => OutOfOrderError::new_err(msg),
         CoreError::OutputTooSmall { .. } => OutputTooSmallError::new_err(msg),
         CoreError::BackendUnavailable => BackendUnavailableError::new_err(msg),
+        CoreError::Internal { .. } => InternalError::new_err(msg),
         // The core's Error is #[non_exhaustive]: a variant added later is still a kpbev.Error.
         _ => Error::new_err(msg),
     }
@@ -74,6 +81,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
         ("OutOfOrderError", py.get_type::<OutOfOrderError>(), 8),
         ("OutputTooSmallError", py.get_type::<OutputTooSmallError>(), 9),
         ("BackendUnavailableError", py.get_type::<BackendUnavailableError>(), 10),
+        ("InternalError", py.get_type::<InternalError>(), 12),
     ];
     for (name, ty, status) in classes {
         ty.setattr("status", status)?;

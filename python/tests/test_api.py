@@ -49,6 +49,7 @@ def test_module_surface():
         ("OutOfOrderError", 8),
         ("OutputTooSmallError", 9),
         ("BackendUnavailableError", 10),
+        ("InternalError", 12),
     ]:
         cls = getattr(kpbev, name)
         assert issubclass(cls, kpbev.Error) and issubclass(kpbev.Error, Exception)

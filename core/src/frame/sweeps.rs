@@ -69,10 +69,16 @@ impl SweepStore<'_> {
     }
 
     /// Stores a sweep of `sensor`, replacing its oldest when the ring is full. The caller has
-    /// validated everything (sensor id, point count, poses, order), so this cannot fail.
+    /// validated everything (sensor id, point count, poses, order), so this cannot fail: a
+    /// sensor or a sweep beyond the planned rings is a broken invariant (a `debug_assert!` in
+    /// debug builds; in release the sweep is not stored).
     pub fn push(&mut self, sensor: usize, timestamp_us: u64, s2e: &Pose, e2w: &Pose, pts: &[RadarPoint]) {
+        debug_assert!(pts.len() <= self.per_sweep, "SweepStore::push: more points than a ring slot holds");
         let base = sensor * SENSOR_WORDS;
-        let Some(st) = self.sensors.get_mut(base..base + SENSOR_WORDS) else { return };
+        let Some(st) = self.sensors.get_mut(base..base + SENSOR_WORDS) else {
+            debug_assert!(false, "SweepStore::push: sensor {sensor} beyond the planned rings");
+            return;
+        };
         let count = st[0] as usize;
         let next = st[1] as usize % self.rings.max(1);
         st[0] = (count + 1).min(self.rings) as u64;
@@ -84,12 +90,16 @@ impl SweepStore<'_> {
             m[1] = pts.len() as u64;
             put_pose(&mut m[2..9], s2e);
             put_pose(&mut m[9..16], e2w);
+        } else {
+            debug_assert!(false, "SweepStore::push: metadata shorter than the planned rings");
         }
         let stride = self.per_sweep * POINT_FLOATS;
         if let Some(dst) = self.points.get_mut(slot * stride..slot * stride + stride) {
             for (d, p) in dst.chunks_exact_mut(POINT_FLOATS).zip(pts.iter()) {
                 d.copy_from_slice(&[p.x, p.y, p.v_r, p.rcs]);
             }
+        } else {
+            debug_assert!(false, "SweepStore::push: point store shorter than the planned rings");
         }
     }
 
@@ -117,5 +127,46 @@ impl SweepStore<'_> {
     /// Forgets every sweep of every sensor.
     pub fn clear(&mut self) {
         self.sensors.fill(0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// One sensor's rings (2 sweeps of 2 points); pushes to `sensor`, returns the store's words.
+    fn push_to(sensor: usize, points: usize) -> ([u64; SENSOR_WORDS], usize) {
+        let (mut meta, mut sensors, mut store) = ([0u64; 2 * META_WORDS], [0u64; SENSOR_WORDS], [0.0f32; 16]);
+        let mut s = SweepStore { meta: &mut meta, sensors: &mut sensors, points: &mut store, rings: 2, per_sweep: 2 };
+        let pts = [RadarPoint { x: 1.0, y: 2.0, v_r: 0.0, rcs: 3.0 }; 3];
+        s.push(sensor, 10, &Pose::IDENTITY, &Pose::IDENTITY, &pts[..points]);
+        let n = s.sweep(0, 0).map_or(0, |v| v.points.len() / POINT_FLOATS);
+        (sensors, n)
+    }
+
+    #[test]
+    fn a_valid_push_is_stored() {
+        assert_eq!(push_to(0, 2), ([1, 1, 10], 2));
+    }
+
+    #[cfg(debug_assertions)]
+    #[test]
+    #[should_panic(expected = "SweepStore::push: sensor 1 beyond the planned rings")]
+    fn a_sensor_beyond_the_rings_fires_the_debug_assert() {
+        push_to(1, 1);
+    }
+
+    #[cfg(debug_assertions)]
+    #[test]
+    #[should_panic(expected = "SweepStore::push: more points than a ring slot holds")]
+    fn more_points_than_a_slot_fire_the_debug_assert() {
+        push_to(0, 3);
+    }
+
+    #[cfg(not(debug_assertions))]
+    #[test]
+    fn a_broken_push_changes_nothing_or_is_cut_in_release() {
+        assert_eq!(push_to(1, 1), ([0; SENSOR_WORDS], 0));
+        assert_eq!(push_to(0, 3), ([1, 1, 10], 2));
     }
 }

@@ -31,10 +31,8 @@ impl<'b> CellTable<'b> {
     pub fn new(keys: &'b mut [u64], vals: &'b mut [u32]) -> Self {
         let n = keys.len().min(vals.len());
         let cap = if n == 0 { 0 } else { 1usize << (usize::BITS - 1 - n.leading_zeros()) };
-        let keys = match keys.get_mut(..cap) {
-            Some(k) => k,
-            None => &mut [],
-        };
+        // `cap <= n <= keys.len()`.
+        let keys = keys.split_at_mut(cap).0;
         keys.fill(EMPTY);
         CellTable { keys, vals, mask: cap.wrapping_sub(1), len: 0 }
     }

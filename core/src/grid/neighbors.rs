@@ -5,6 +5,7 @@
 //! The points are bucketed once per radius into square cells of side ρ (open-addressing
 //! table + a stable counting sort), so a query visits only the 3 × 3 cells around it.
 
+use crate::error::prefix_mut;
 use crate::grid::hash::CellTable;
 
 /// Scratch for one index over `n` points, borrowed from the arena.
@@ -51,7 +52,11 @@ impl<'b> RadiusIndex<'b> {
             let k = key(bin(p[0], origin[0], radius), bin(p[1], origin[1], radius));
             let b = match table.insert(k) {
                 Some((b, _)) => b,
-                None => u32::MAX,
+                // No `Result` on this path: the planned table holds a bucket per point.
+                None => {
+                    debug_assert!(false, "RadiusIndex::build: the cell table is full");
+                    u32::MAX
+                }
             };
             if let Some(d) = bucket.get_mut(i) {
                 *d = b;
@@ -114,10 +119,8 @@ impl<'b> RadiusIndex<'b> {
             }
         }
         let cap = out.len();
-        let cand = match cand.get_mut(..m) {
-            Some(c) => c,
-            None => return (0, false),
-        };
+        // `m` only grows where `cand[m]` exists.
+        let cand = prefix_mut(cand, m, "RadiusIndex::query: more candidates than scratch");
         let truncated = m > cap;
         let kept = if truncated && cap > 0 {
             cand.select_nth_unstable(cap - 1);
@@ -215,5 +218,37 @@ mod tests {
                 assert_eq!(trunc, all > cap);
             }
         }
+    }
+
+    fn build_with_table(keys: &mut [u64], vals: &mut [u32], pos: &[f32], n: usize) -> (usize, bool) {
+        let (mut start, mut fill, mut bucket, mut order) =
+            (vec![0u32; n + 1], vec![0u32; n], vec![0u32; n], vec![0u32; n]);
+        let idx = RadiusIndex::build(
+            IndexBuffers { keys, vals, start: &mut start, fill: &mut fill, bucket: &mut bucket, order: &mut order },
+            pos,
+            n,
+            [0.0, 0.0],
+            1.0,
+        );
+        let (mut cand, mut out) = (vec![0u64; n], vec![0u32; n]);
+        idx.query(pos, [0.5, 0.5], &mut cand, &mut out)
+    }
+
+    /// Points in 3 distinct cells, a table of 2 slots: more cells than the planned table can
+    /// hold is a broken invariant.
+    const THREE_CELLS: [f32; 6] = [0.5, 0.5, 5.5, 0.5, 9.5, 9.5];
+
+    #[cfg(debug_assertions)]
+    #[test]
+    #[should_panic(expected = "RadiusIndex::build: the cell table is full")]
+    fn a_full_table_fires_the_debug_assert() {
+        build_with_table(&mut [0; 2], &mut [0; 2], &THREE_CELLS, 3);
+    }
+
+    #[cfg(not(debug_assertions))]
+    #[test]
+    fn a_full_table_drops_the_point_in_release() {
+        // The point of the first cell is still found; the one left out of the table is not.
+        assert_eq!(build_with_table(&mut [0; 2], &mut [0; 2], &THREE_CELLS, 3), (1, false));
     }
 }

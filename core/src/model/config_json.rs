@@ -16,8 +16,8 @@ use crate::model::config::{
 };
 use crate::model::json::{JsonKind, JsonValue};
 
-/// Longest class or preset name, in bytes (a C caller gets it NUL-terminated in 64).
-const MAX_NAME: usize = 63;
+/// Longest class or preset name, in bytes: the one name limit of the core.
+const MAX_NAME: usize = crate::error::MAX_NAME_BYTES;
 
 const DEFAULT_GROUP: Group =
     Group { first_class: 0, num_classes: 0, reg_mean: [0.0; REG_OUTPUTS], reg_std: [1.0; REG_OUTPUTS] };

@@ -463,9 +463,10 @@ impl<'a> JsonValue<'a> {
         }
     }
 
-    /// The raw bytes of the value's text.
-    fn raw(&self) -> &'a [u8] {
-        self.doc.src.get(self.start..self.end).unwrap_or(&[])
+    /// The raw bytes of the value's text; `None` for a span outside the document (only a
+    /// [`with_span`](Self::with_span) of another document's span gives one).
+    fn raw(&self) -> Option<&'a [u8]> {
+        self.doc.src.get(self.start..self.end)
     }
 
     fn members(&self) -> Members<'a> {
@@ -526,7 +527,7 @@ impl<'a> JsonValue<'a> {
         if self.kind() != JsonKind::Number {
             return None;
         }
-        let s = core::str::from_utf8(self.raw()).ok()?;
+        let s = core::str::from_utf8(self.raw()?).ok()?;
         f64::from_str(s).ok().filter(|v| v.is_finite())
     }
 
@@ -536,13 +537,13 @@ impl<'a> JsonValue<'a> {
         if self.kind() != JsonKind::Number {
             return None;
         }
-        let s = core::str::from_utf8(self.raw()).ok()?;
+        let s = core::str::from_utf8(self.raw()?).ok()?;
         f32::from_str(s).ok().filter(|v| v.is_finite())
     }
 
     /// A non-negative integer literal (no sign, fraction or exponent) that fits a `u64`.
     pub fn as_u64(&self) -> Option<u64> {
-        let raw = self.raw();
+        let raw = self.raw()?;
         if raw.is_empty() || self.kind() != JsonKind::Number {
             return None;
         }
@@ -558,7 +559,7 @@ impl<'a> JsonValue<'a> {
 
     /// `true` or `false`.
     pub fn as_bool(&self) -> Option<bool> {
-        match self.raw() {
+        match self.raw()? {
             b"true" => Some(true),
             b"false" => Some(false),
             _ => None,
@@ -656,9 +657,12 @@ impl<'a> JsonValue<'a> {
 
 impl core::fmt::Debug for JsonValue<'_> {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        match core::str::from_utf8(self.raw()) {
-            Ok(s) => write!(f, "JsonValue({s})"),
-            Err(_) => write!(f, "JsonValue({:?})", self.raw()),
+        match self.raw() {
+            Some(raw) => match core::str::from_utf8(raw) {
+                Ok(s) => write!(f, "JsonValue({s})"),
+                Err(_) => write!(f, "JsonValue({raw:?})"),
+            },
+            None => write!(f, "JsonValue(<span {}..{} outside the document>)", self.start, self.end),
         }
     }
 }
@@ -675,7 +679,7 @@ mod tests {
         JsonDoc::new(s.as_bytes(), true).root()
     }
     fn string(v: &JsonValue<'_>) -> std::vec::Vec<u8> {
-        let mut buf = [0u8; 64];
+        let mut buf = [0u8; crate::error::MAX_NAME_BYTES];
         let n = v.copy_str(&mut buf).unwrap();
         buf[..n].to_vec()
     }

@@ -5,7 +5,7 @@
 
 use core::cmp::Ordering;
 
-use crate::error::{Error, ModelFault, Name};
+use crate::error::{prefix, prefix_mut, Error, ModelFault, Name, MAX_NAME_BYTES};
 use crate::model::json::{JsonDoc, JsonKind, JsonValue};
 
 /// Longest header accepted, in bytes.
@@ -60,9 +60,9 @@ impl TensorInfo<'_> {
         self.shape().iter().try_fold(1usize, |acc, &d| acc.checked_mul(d)).unwrap_or(0)
     }
 
-    /// The shape (`ndim` dimensions).
+    /// The shape (`ndim` dimensions, at most [`MAX_DIMS`]).
     pub fn shape(&self) -> &[usize] {
-        self.shape.get(..self.ndim.min(MAX_DIMS)).unwrap_or(&[])
+        self.shape.split_at(self.ndim.min(MAX_DIMS)).0
     }
 
     /// Element `i` as `f32` (F16 widened exactly); `None` out of range.
@@ -93,14 +93,16 @@ pub struct SafeTensors<'m> {
     count: usize,
 }
 
-/// A tensor name as an error `Name` (decoded, cut to 64 bytes at a character boundary).
+/// A tensor name as an error `Name` (decoded, cut to [`MAX_NAME_BYTES`] at a character
+/// boundary).
 fn key_name(key: &JsonValue<'_>) -> Name {
-    let mut buf = [0u8; 64];
+    let mut buf = [0u8; MAX_NAME_BYTES];
     let n = key.copy_str_prefix(&mut buf).unwrap_or(0);
-    let bytes = buf.get(..n).unwrap_or(&[]);
+    let bytes = prefix(&buf, n, "copy_str_prefix: count beyond its buffer");
     let s = match core::str::from_utf8(bytes) {
         Ok(s) => s,
-        Err(e) => core::str::from_utf8(bytes.get(..e.valid_up_to()).unwrap_or(&[])).unwrap_or(""),
+        // The longest valid prefix (a cut inside a character, or invalid bytes of the file).
+        Err(e) => core::str::from_utf8(bytes.split_at(e.valid_up_to().min(bytes.len())).0).unwrap_or(""),
     };
     Name::new(s)
 }
@@ -215,7 +217,7 @@ fn unique_keys<'m>(
             *slot = span32(&k);
             n += 1;
         }
-        let chunk = buf.get_mut(..n).unwrap_or(&mut []);
+        let chunk = prefix_mut(&mut buf, n, "unique_keys: more keys than the chunk holds");
         let value = |s: &(u32, u32)| obj.with_span(s.0 as usize, s.1 as usize);
         chunk.sort_unstable_by(|a, b| value(a).str_cmp(&value(b)));
         for pair in chunk.windows(2) {
@@ -241,9 +243,8 @@ impl<'m> SafeTensors<'m> {
     /// twice, and `__metadata__` (an object of strings).
     pub fn parse(bytes: &'m [u8]) -> Result<SafeTensors<'m>, Error> {
         let truncated = || Error::model(ModelFault::Truncated, "header");
-        let len_bytes: [u8; 8] = bytes.get(..8).and_then(|b| b.try_into().ok()).ok_or_else(truncated)?;
-        let n = u64::from_le_bytes(len_bytes);
-        let rest = bytes.get(8..).unwrap_or(&[]);
+        let (len_bytes, rest) = bytes.split_first_chunk::<8>().ok_or_else(truncated)?;
+        let n = u64::from_le_bytes(*len_bytes);
         if n > rest.len() as u64 {
             return Err(truncated());
         }
@@ -251,7 +252,7 @@ impl<'m> SafeTensors<'m> {
             return Err(Error::unsupported("safetensors header over 16 MiB"));
         }
         let n = n as usize;
-        let (head, data) = (rest.get(..n).ok_or_else(truncated)?, rest.get(n..).unwrap_or(&[]));
+        let (head, data) = rest.split_at_checked(n).ok_or_else(truncated)?;
         let header = JsonDoc::new(head, false)
             .root()
             .filter(|h| h.kind() == JsonKind::Object)
@@ -323,7 +324,8 @@ impl<'m> SafeTensors<'m> {
                     }
                 }
             }
-            let chunk = buf.get_mut(..n).unwrap_or(&mut []);
+            let chunk =
+                buf.get_mut(..n).ok_or_else(|| Error::internal("check_overlaps: more ranges than the chunk holds"))?;
             chunk.sort_unstable();
             let overlap = chunk.windows(2).any(|p| matches!(p, [a, b] if b.0 < a.1));
             if overlap {
@@ -553,13 +555,14 @@ mod tests {
         for (e, f) in cases {
             assert_eq!(err(&one(e.clone())), model(f, "t"), "{e}");
         }
-        // A name with escapes is decoded; a long one is cut to 64 bytes.
+        // A name with escapes is decoded; a long one is cut to MAX_NAME_BYTES.
         let long = "n".repeat(100);
-        assert_eq!(err(&one(entry(&long, "I8", "[1]", 0, 1))), model(ModelFault::BadDtype, &long[..64]));
+        assert_eq!(err(&one(entry(&long, "I8", "[1]", 0, 1))), model(ModelFault::BadDtype, &long[..MAX_NAME_BYTES]));
         assert_eq!(err(&one(entry(r"a\u0041\\b", "I8", "[1]", 0, 1))), model(ModelFault::BadDtype, r"aA\b"));
         assert_eq!(err(&one(entry("ü", "I8", "[1]", 0, 1))), model(ModelFault::BadDtype, "ü"));
-        let accented = format!("{}é", "a".repeat(63));
-        assert_eq!(err(&one(entry(&accented, "I8", "[1]", 0, 1))), model(ModelFault::BadDtype, &"a".repeat(63)));
+        let short = "a".repeat(MAX_NAME_BYTES - 1);
+        let accented = format!("{short}é");
+        assert_eq!(err(&one(entry(&accented, "I8", "[1]", 0, 1))), model(ModelFault::BadDtype, &short));
     }
 
     #[test]
@@ -671,7 +674,7 @@ mod tests {
             if let Ok(st) = SafeTensors::parse(b) {
                 for i in 0..st.len() + 1 {
                     if let Some((k, t)) = st.tensor_at(i) {
-                        let mut name = [0u8; 64];
+                        let mut name = [0u8; MAX_NAME_BYTES];
                         let n = k.copy_str(&mut name).unwrap();
                         let t2 = st.tensor(core::str::from_utf8(&name[..n]).unwrap()).unwrap();
                         assert_eq!(t2.data.len(), t.data.len());

@@ -273,7 +273,7 @@ pub fn check(cfg: &Config, st: &SafeTensors<'_>) -> Result<WeightDtype, Error> {
                 Ok(())
             })?;
             if !found {
-                let mut buf = [0u8; 64];
+                let mut buf = [0u8; crate::error::MAX_NAME_BYTES];
                 let n = key.copy_str(&mut buf).unwrap_or(0);
                 let s = core::str::from_utf8(buf.get(..n).unwrap_or(&[])).unwrap_or("?");
                 return Err(Error::model(ModelFault::UnexpectedTensor, s));

@@ -14,11 +14,19 @@ pub struct Rows<'a, T> {
 }
 
 impl<'a, T: Elem> Rows<'a, T> {
-    /// Row `i`, or an empty slice when out of range.
+    /// Row `i`. Every caller asks for a row of the matrix (a point or anchor index below its
+    /// count): one beyond is a broken invariant, a `debug_assert!` in debug builds and an
+    /// empty row in release (this hot path returns no `Result`).
     #[inline]
     pub fn row(&self, i: usize) -> &'a [T] {
         let b = i * self.stride + self.offset;
-        self.data.get(b..b + self.channels).unwrap_or(&[])
+        match self.data.get(b..b + self.channels) {
+            Some(r) => r,
+            None => {
+                debug_assert!(false, "Rows::row: row {i} beyond the matrix");
+                &[]
+            }
+        }
     }
 }
 
@@ -66,9 +74,10 @@ pub fn kpconv_at<T: Elem>(
             }
         }
     }
-    let o = match oacc.get_mut(..c_out) {
-        Some(o) => o,
-        None => return,
+    let Some(o) = oacc.get_mut(..c_out) else {
+        // No `Result` on this path: the planned scratch holds `K · c_in + c_out`.
+        debug_assert!(false, "kpconv_at: accumulator scratch shorter than K x c_in + c_out");
+        return;
     };
     for (o, b) in o.iter_mut().zip(layer.bias.iter()) {
         *o = *b;
@@ -104,7 +113,30 @@ fn sqrt(x: f32) -> f32 {
 
 #[cfg(test)]
 mod tests {
-    use super::sqrt;
+    use super::{sqrt, Rows};
+
+    #[test]
+    fn rows_are_the_matrix_rows() {
+        let data = [0.0f32, 1.0, 2.0, 3.0, 4.0, 5.0];
+        let rows = Rows { data: &data, stride: 3, offset: 1, channels: 2 };
+        assert_eq!(rows.row(0), &[1.0, 2.0]);
+        assert_eq!(rows.row(1), &[4.0, 5.0]);
+    }
+
+    #[cfg(debug_assertions)]
+    #[test]
+    #[should_panic(expected = "Rows::row: row 2 beyond the matrix")]
+    fn a_row_beyond_the_matrix_fires_the_debug_assert() {
+        let data = [0.0f32; 6];
+        let _ = Rows { data: &data, stride: 3, offset: 0, channels: 3 }.row(2);
+    }
+
+    #[cfg(not(debug_assertions))]
+    #[test]
+    fn a_row_beyond_the_matrix_is_empty_in_release() {
+        let data = [0.0f32; 6];
+        assert!(Rows { data: &data, stride: 3, offset: 0, channels: 3 }.row(2).is_empty());
+    }
 
     #[test]
     fn sqrt_is_within_two_ulp_of_libm() {

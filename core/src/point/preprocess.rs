@@ -2,7 +2,7 @@
 //! points (queries = supports), each KPConv → BN → ReLU, no residual; the result is appended to
 //! the normalised raw features: `[raw 5 ‖ 64]`.
 
-use crate::error::Error;
+use crate::error::{prefix, Error};
 use crate::grid::neighbors::RadiusIndex;
 use crate::model::config::{Preprocess, RAW_FEATURES};
 use crate::model::weights::WeightCursor;
@@ -62,11 +62,14 @@ pub fn preprocess<T: Elem>(
                 truncated += trunc as u32;
                 let j = i - start;
                 let Some(o) = out.get_mut(j * c..j * c + c) else { break };
-                kpconv_at(q, sc.nb.get(..k).unwrap_or(&[]), pos, src, &layer, p.rho_k, sc.acc, o);
+                let nb = prefix(sc.nb, k, "RadiusIndex::query: count beyond its output");
+                kpconv_at(q, nb, pos, src, &layer, p.rho_k, sc.acc, o);
             }
             truncated
         };
-        let dst = dst.get_mut(..n * c).unwrap_or(&mut []);
+        let dst = dst
+            .get_mut(..n * c)
+            .ok_or_else(|| Error::internal("preprocess: layer output shorter than n x channels"))?;
         let t = split_rows(n, c, &mut first, fork.zip(other.as_mut()), dst, &rows);
         if l == 0 {
             truncated += t;

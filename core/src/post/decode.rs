@@ -3,12 +3,18 @@
 //! then lower class id) are decoded into boxes, NMS-filtered per class, and the first
 //! `max_detections` survivors are written in descending score order.
 
+use crate::error::prefix_mut;
 use crate::model::config::{Config, REG_OUTPUTS};
 use crate::post::iou::BevBox;
 use crate::post::nms::nms_with;
 use crate::stats::FrameStats;
 
 /// One detected object, in the ego frame at detect time (see `docs/conventions.md`).
+///
+/// `#[repr(C)]` with the layout of the C API's `kpbev_detection` (7 × 4 bytes, this field
+/// order; `kpbev-ffi` asserts it at compile time), so that `kpbev_detect` hands the caller's
+/// array to [`Detector::detect`](crate::Detector::detect) as it is.
+#[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Detection {
     /// Box centre (m).
@@ -72,10 +78,8 @@ pub fn decode(
         }
     }
     stats.boxes_above_threshold = m as u32;
-    let keys = match keys.get_mut(..m) {
-        Some(k) => k,
-        None => return 0,
-    };
+    // `m` only grows where `keys[m]` exists.
+    let keys = prefix_mut(keys, m, "decode: more candidates than keys");
     keys.sort_unstable();
     let top = m.min(cfg.pre_nms_top_k as usize).min(boxes.len() / 5);
     stats.boxes_before_nms = top as u32;
@@ -105,7 +109,7 @@ pub fn decode(
         boxes.get(5 * i..5 * i + 5).map(|b| BevBox { x: b[0], y: b[1], yaw: b[2], length: b[3], width: b[4] })
     };
     let cap = keep.len().min(out.len());
-    let kept = nms_with(top, &class_of, &box_of, cfg.nms_iou, keep.get_mut(..cap).unwrap_or(&mut []));
+    let kept = nms_with(top, &class_of, &box_of, cfg.nms_iou, keep.split_at_mut(cap).0);
     for (o, &i) in out.iter_mut().zip(keep.iter().take(kept)) {
         let i = i as usize;
         let (Some(k), Some(b)) = (keys.get(i), boxes.get(5 * i..5 * i + 5)) else { continue };

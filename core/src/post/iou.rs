@@ -8,6 +8,8 @@
 
 use libm::{cos, cosf, sin, sinf, sqrt};
 
+use crate::error::prefix;
+
 /// An oriented box in the BEV plane: centre (m), yaw (rad, counter-clockwise from +x), length
 /// along the heading, width across it (m).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -131,14 +133,14 @@ pub fn rotated_iou(a: &BevBox, b: &BevBox) -> f32 {
     let (chl, chw) = (0.5 * cl, 0.5 * cw);
     let planes = [(Axis::X, 1.0, chl), (Axis::X, -1.0, chl), (Axis::Y, 1.0, chw), (Axis::Y, -1.0, chw)];
     for &(axis, sign, bound) in planes.iter() {
-        n = clip_half_plane(poly.get(..n).unwrap_or(&[]), &mut tmp, axis, sign, bound);
+        n = clip_half_plane(prefix(&poly, n, "rotated_iou: polygon beyond its buffer"), &mut tmp, axis, sign, bound);
         core::mem::swap(&mut poly, &mut tmp);
         if n < 3 {
             return 0.0;
         }
     }
 
-    let inter = shoelace(poly.get(..n).unwrap_or(&[]));
+    let inter = shoelace(prefix(&poly, n, "rotated_iou: polygon beyond its buffer"));
     let inter = inter.max(0.0).min(area_c.min(area_s));
     let union = area_c + area_s - inter;
     if union <= 0.0 || !inter.is_finite() || !union.is_finite() {

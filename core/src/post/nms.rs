@@ -70,7 +70,8 @@ pub fn nms_with(
             break;
         };
         let (Some(class), Some(bev)) = (class_of(i), box_of(i)) else { continue };
-        let kept = keep.get(..kept_n).unwrap_or(&[]);
+        // `kept_n < keep.len()` (checked above).
+        let kept = keep.split_at(kept_n).0;
         let suppressed = kept.iter().any(|&k| {
             let k = k as usize;
             class_of(k) == Some(class) && box_of(k).is_some_and(|other| overlaps(&other, &bev, iou_threshold))

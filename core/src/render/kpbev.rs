@@ -2,6 +2,7 @@
 //! → ReLU; a KPConv at every anchor over all points within ρ_i → BN → ReLU; Linear → BN →
 //! ReLU; one-to-one onto the grid. Positions are metres in the reference ego frame.
 
+use crate::error::{prefix, prefix_mut};
 use crate::grid::anchors::{anchor_of, Anchors};
 use crate::grid::neighbors::RadiusIndex;
 use crate::model::config::Grid;
@@ -68,7 +69,10 @@ pub fn render_kpbev<T: Elem>(
                 continue;
             };
             let xa = anchor_of(grid, scale, cell as usize % w, cell as usize / w);
-            let Some(inp) = sc.input.get_mut(..cp + 7) else { return 0 };
+            let Some(inp) = sc.input.get_mut(..cp + 7) else {
+                debug_assert!(false, "render_kpbev: input scratch shorter than a point's features");
+                return 0;
+            };
             for (d, v) in inp.iter_mut().zip(feat.row(i).iter()) {
                 *d = v.to_f32();
             }
@@ -86,7 +90,8 @@ pub fn render_kpbev<T: Elem>(
         }
         0
     };
-    let pf_rows = point_feat.get_mut(..n * c).unwrap_or(&mut []);
+    // This path returns no `Result`: the planned buffers hold every point's and anchor's row.
+    let pf_rows = prefix_mut(point_feat, n * c, "render_kpbev: point features shorter than n x c");
     split_rows(n, c, &mut first, fork.zip(other.as_mut()), pf_rows, &points);
     let pf = Rows { data: &*point_feat, stride: c, offset: 0, channels: c };
     let c2 = layers.linear2.c_out;
@@ -99,8 +104,12 @@ pub fn render_kpbev<T: Elem>(
             let q = anchor_of(grid, scale, cell as usize % w, cell as usize / w);
             let (k, trunc) = index.query(pos, q, sc.cand, sc.nb);
             truncated += trunc as u32;
-            kpconv_at(q, sc.nb.get(..k).unwrap_or(&[]), pos, pf, &layers.kpconv, rho_k, sc.acc, sc.kp_out);
-            let Some(inp) = sc.input.get_mut(..c) else { break };
+            let nb = prefix(sc.nb, k, "RadiusIndex::query: count beyond its output");
+            kpconv_at(q, nb, pos, pf, &layers.kpconv, rho_k, sc.acc, sc.kp_out);
+            let Some(inp) = sc.input.get_mut(..c) else {
+                debug_assert!(false, "render_kpbev: input scratch shorter than an anchor's features");
+                break;
+            };
             for (d, v) in inp.iter_mut().zip(sc.kp_out.iter()) {
                 *d = v.to_f32();
             }
@@ -115,6 +124,6 @@ pub fn render_kpbev<T: Elem>(
         truncated
     };
     let len = anchors.len.min(anchors.cell.len());
-    let af_rows = anchor_feat.get_mut(..len * c2).unwrap_or(&mut []);
+    let af_rows = prefix_mut(anchor_feat, len * c2, "render_kpbev: anchor features shorter than anchors x c");
     split_rows(len, c2, &mut first, fork.zip(other.as_mut()), af_rows, &anchor_rows)
 }

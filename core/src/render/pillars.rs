@@ -26,14 +26,19 @@ pub fn render_pillars<T: Elem>(
     let c = layer.c_out;
     let cp = feat.channels;
     let w = grid.width(scale).max(1);
-    if let Some(a) = anchor_feat.get_mut(..anchors.len * c) {
-        a.fill(T::default());
+    match anchor_feat.get_mut(..anchors.len * c) {
+        Some(a) => a.fill(T::default()),
+        None => debug_assert!(false, "render_pillars: anchor features shorter than anchors x c"),
     }
     for (i, p) in pos.chunks_exact(2).enumerate().take(point_anchor.len()) {
         let a = point_anchor.get(i).copied().unwrap_or(u32::MAX) as usize;
         let (Some(&cell), Some(m)) = (anchors.cell.get(a), anchors.centroid.get(2 * a..2 * a + 2)) else { continue };
         let centre = anchor_of(grid, scale, cell as usize % w, cell as usize / w);
-        let Some(inp) = input.get_mut(..cp + 4) else { return };
+        let Some(inp) = input.get_mut(..cp + 4) else {
+            // No `Result` on this path: the planned scratch holds a point's features.
+            debug_assert!(false, "render_pillars: input scratch shorter than a point's features");
+            return;
+        };
         for (d, v) in inp.iter_mut().zip(feat.row(i).iter()) {
             *d = v.to_f32();
         }
