@@ -118,7 +118,7 @@ fn bench(c: &mut Criterion) {
                     frame += 1;
                     let t = frame as u64 * 77_000;
                     if grid == GridKind::Astyx {
-                        det.reset();
+                        det.reset().expect("reset");
                         det.push_sweep(0, t, &Pose::IDENTITY, &Pose::IDENTITY, &astyx[frame % astyx.len()])
                             .expect("push");
                     } else {

@@ -58,7 +58,7 @@ fn bench(c: &mut Criterion) {
                 b.iter(|| {
                     let pts = &frames[i % frames.len()];
                     i += 1;
-                    det.reset();
+                    det.reset().expect("reset");
                     det.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, pts).unwrap();
                     det.detect(0, &Pose::IDENTITY, &mut out).unwrap()
                 })
@@ -71,7 +71,7 @@ fn bench(c: &mut Criterion) {
         let mut timed = kpbev::bench::Timed { g: &mut gpu, log: Vec::new() };
         det.set_backbone(&mut timed);
         for pts in frames.iter().cycle().take(10) {
-            det.reset();
+            det.reset().expect("reset");
             det.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, pts).unwrap();
             det.detect(0, &Pose::IDENTITY, &mut out).unwrap();
         }

@@ -166,7 +166,7 @@ fn run_frames(
     let sweeps: Vec<Vec<_>> = frames.iter().map(|f| f.sweeps.iter().map(|s| s.radar_points()).collect()).collect();
     for _ in 0..repeat {
         for (f, pts) in frames.iter().zip(&sweeps) {
-            det.reset();
+            det.reset().map_err(|e| e.to_string())?;
             for (s, p) in f.sweeps.iter().zip(pts) {
                 det.push_sweep(s.sensor, s.timestamp_us, &s.sensor_to_ego(), &Pose::IDENTITY, p)
                     .map_err(|e| e.to_string())?;

@@ -100,7 +100,7 @@ pub fn run(
     let mut boxes = 0;
     for id in frames {
         let pts = astyx::read_points(root, id).map_err(|e| e.to_string())?;
-        det.reset();
+        det.reset().map_err(|e| e.to_string())?;
         det.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, &pts).map_err(|e| format!("frame {id:06}: {e}"))?;
         let n = det.detect(0, &Pose::IDENTITY, &mut out).map_err(|e| format!("frame {id:06}: {e}"))?;
         boxes += n;

@@ -126,7 +126,7 @@ pub fn run_calls(data: &[u8]) -> Outcome {
                 }
             }
             _ => {
-                det.reset();
+                det.reset().expect("reset of a working detector");
                 outcome.push((None, Vec::new()));
             }
         }

@@ -6,7 +6,8 @@ use std::collections::BTreeMap;
 use std::f64::consts::PI;
 
 use kpbev_core::model::config::{Config, GridKind, Preset, Size, FORMAT_VERSION};
-use kpbev_core::model::weights::{for_each_layer, for_each_tensor, LayerKind};
+use kpbev_core::model::weights::{for_each_tensor, LayerKind};
+use kpbev_core::model::Plan;
 use kpbev_core::Error;
 
 use crate::rng::Rng;
@@ -96,14 +97,11 @@ pub fn random_model(cfg: &Config, seed: u64) -> Result<Vec<Tensor>, Error> {
             radius.push_back(cfg.kpbev_radius(i).0 as f64);
         }
     }
-    let mut layers = BTreeMap::new();
-    for_each_layer(cfg, &mut |l| {
-        layers.insert(l.prefix.as_str().to_string(), *l);
-        Ok(())
-    })?;
+    let plan = Plan::new(cfg)?;
+    let layers: BTreeMap<String, _> = plan.layers().iter().map(|l| (l.prefix().as_str().to_string(), *l)).collect();
     let mut out = Vec::new();
     let mut err = None;
-    for_each_tensor(cfg, &mut |name, shape| {
+    for_each_tensor(&plan, &mut |name, shape| {
         let name = name.as_str().to_string();
         let numel: usize = shape.iter().product();
         let prefix = name.rsplit_once('.').map(|p| p.0).unwrap_or("");

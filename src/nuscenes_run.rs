@@ -49,7 +49,7 @@ pub fn detect_timed(
         let kf = nusc.keyframe(&token, &opts)?;
         let (new_scene, sweeps) = pushed.take(&kf);
         if new_scene {
-            det.reset();
+            det.reset().map_err(|e| e.to_string())?;
         }
         for s in sweeps {
             let mut pts = s.radar_points();

@@ -76,6 +76,14 @@ fn model_new_and_info() {
     assert_eq!(bytes, kpbev_core::arena_bytes(&model, &caps).unwrap());
     // Errors name the file and exit non-zero.
     std::fs::write(d.join("bad.safetensors"), b"not a model").unwrap();
+    // With --slots: every CNN op of the plan, one a line, and the slots it uses.
+    let (ok, out, err) = kpbev(&["model", "info", s(&m), "--slots"]);
+    assert!(ok, "{err}");
+    let plan = kpbev_core::model::Plan::new(kpbev_core::model::ModelFile::parse(&model).unwrap().config()).unwrap();
+    assert!(out.contains(&format!("cnn ops: {}", plan.ops().len())), "{out}");
+    assert!(out.contains("backbone.stem.0 "), "{out}");
+    assert!(out.contains("heads.0.cls + heads.0.reg"), "{out}");
+    assert!(out.contains("StageOut(3)"), "{out}");
     let (ok, _, err) = kpbev(&["model", "info", s(&d.join("bad.safetensors"))]);
     assert!(!ok && err.contains("bad.safetensors"), "{err}");
     let (ok, _, err) = kpbev(&["model", "new", "--preset", "nope", "--grid", "astyx", "--out", s(&d.join("x"))]);

@@ -2,6 +2,7 @@
 //! pinned sizes per preset (growth shows), and the documented formula.
 
 use crate::common::*;
+use kpbev_core::model::plan::{Plan, Slot};
 use kpbev_core::{arena_bytes, Capacities, Detector, Error};
 
 #[test]
@@ -89,7 +90,7 @@ fn formula(cfg: &kpbev_core::Config, caps: &Capacities, f16: bool) -> usize {
     let scales = cfg.num_scales();
     // Weights: every `.weight` tensor; biases: one per output channel (+ 2 per kernel point).
     let (mut w, mut b) = (0usize, 0usize);
-    kpbev_core::model::for_each_tensor(cfg, &mut |name, shape| {
+    kpbev_core::model::for_each_tensor(&Plan::new(cfg).unwrap(), &mut |name, shape| {
         let name = name.as_str();
         if name.ends_with(".weight") && !name.ends_with(".bn.weight") {
             w += shape.iter().product::<usize>();
@@ -146,50 +147,15 @@ fn formula(cfg: &kpbev_core::Config, caps: &Capacities, f16: bool) -> usize {
     .iter()
     .map(|&x| pad(x))
     .sum::<usize>();
-    let hs = cfg.head_stride_log2 as usize;
-    let hp = plane(hs);
-    // The largest group's classes + 6: a tower buffer also holds its fused cls + reg output.
-    let ho = cfg.groups().iter().map(|g| g.num_classes as usize + 6).max().unwrap();
-    let tower = (cfg.head_channels as usize).max(ho) * hp;
-    // Every map: values, a byte per cell (its mask) and `mc` background floats.
-    let mc = (0..4)
-        .map(|st| (cfg.stage_out(st) + rc).max(cfg.stage_widths[st] as usize))
-        .chain([
-            cfg.stem_channels as usize,
-            cfg.fpn_channels as usize,
-            cfg.head_channels as usize,
-            ho,
-            cfg.num_classes as usize,
-            cfg.num_groups as usize * 6,
-        ])
-        .max()
-        .unwrap();
-    let mut cnn = vec![
-        (cfg.num_classes as usize * hp, hp),
-        (cfg.num_groups as usize * 6 * hp, hp),
-        (tower, hp),
-        (tower, hp),
-        (cfg.stem_channels as usize * plane(0), plane(0)),
-        (cfg.stem_channels as usize * plane(0), plane(0)),
-    ];
-    let (mut t1, mut t2, mut x) = (0, 0, 0);
-    for st in 0..4 {
-        let concat = if st + 1 < scales { rc } else { 0 };
-        cnn.push(((cfg.stage_out(st) + concat) * plane(st + 1), plane(st + 1)));
-        t1 = t1.max(cfg.stage_widths[st] as usize * plane(st));
-        t2 = t2.max(cfg.stage_widths[st] as usize * plane(st + 1));
-        x = x.max(cfg.stage_out(st) * plane(st + 1));
-    }
-    cnn.extend([(t1, plane(0)), (t2, plane(1)), (x, plane(1)), (x, plane(1))]);
-    let mut up = 0;
-    for j in 0..4 {
-        let l = if j >= cfg.head_stage() { cfg.fpn_channels as usize * plane(j + 1) } else { 0 };
-        up = up.max(l);
-        cnn.push((l, plane(j + 1)));
-    }
-    cnn.push((up, plane(1)));
-    let map = |(l, cells): (usize, usize)| if l == 0 { 0 } else { pad(l * 4) + pad(cells) + pad(mc * 4) };
-    let mut cnn_bytes: usize = cnn.into_iter().map(map).sum();
+    let hp = plane(cfg.head_stride_log2 as usize);
+    // Every CNN map is a slot of the plan, as large as its largest use there: values, a byte per
+    // cell (its mask) and a float per channel (its background).
+    let plan = Plan::new(cfg).unwrap();
+    let mut cnn_bytes: usize = Slot::ALL
+        .iter()
+        .map(|&slot| plan.slot(slot))
+        .map(|m| if m.len == 0 { 0 } else { pad(m.len * 4) + pad(m.cells) + pad(m.channels * 4) })
+        .sum();
     cnn_bytes += pad(cfg.num_classes as usize * hp * 8)
         + pad(cfg.pre_nms_top_k as usize * 5 * 4)
         + pad(caps.max_detections as usize * 4);

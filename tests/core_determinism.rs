@@ -27,7 +27,7 @@ fn two_arenas_and_replay_are_bit_identical() {
         let ra = run(&mut a, &mut oa);
         let rb = run(&mut b, &mut ob);
         assert_eq!(ra, rb, "{}: two arenas differ", preset.name());
-        a.reset();
+        a.reset().expect("reset");
         let replay = run(&mut a, &mut oa);
         assert_eq!(ra, replay, "{}: reset + replay differs", preset.name());
         let total: usize = ra.iter().map(|f| f.len()).sum();

@@ -26,7 +26,7 @@ fn f16_stays_close_to_f32() {
         let mut worst = 0.0f32;
         for pts in &frames {
             for (d, o) in [(&mut d16, &mut o16), (&mut d32, &mut o32)] {
-                d.reset();
+                d.reset().expect("reset");
                 d.push_sweep(0, 0, &kpbev_core::Pose::IDENTITY, &kpbev_core::Pose::IDENTITY, pts).unwrap();
                 d.detect(0, &kpbev_core::Pose::IDENTITY, o).unwrap();
             }

@@ -22,7 +22,7 @@ fn both<'a>(
     let (mut os, mut od) = (out_buf(&caps), out_buf(&caps));
     let mut n = [0usize; 2];
     for (k, (d, o)) in [(&mut *sparse, &mut os), (&mut *dense, &mut od)].into_iter().enumerate() {
-        d.reset();
+        d.reset().expect("reset");
         push_frame(d, sensors, 0, &Pose::IDENTITY, pts);
         n[k] = d.detect(0, &Pose::IDENTITY, o).unwrap();
     }

@@ -19,7 +19,7 @@ fn two_threads_give_the_same_bits() {
         for pts in &frames {
             let mut n = [0usize; 2];
             for (k, (d, o)) in [(&mut one, &mut o1), (&mut two, &mut o2)].into_iter().enumerate() {
-                d.reset();
+                d.reset().expect("reset");
                 d.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, pts).unwrap();
                 n[k] = d.detect(0, &Pose::IDENTITY, o).unwrap();
             }
@@ -50,7 +50,7 @@ fn detect_fits_a_64_kib_stack() {
                     let mut out = out_buf(&caps);
                     for dense in [false, true] {
                         det.set_dense(dense);
-                        det.reset();
+                        det.reset().expect("reset");
                         det.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, pts).unwrap();
                         assert!(det.detect(0, &Pose::IDENTITY, &mut out).unwrap() > 0);
                     }

@@ -24,7 +24,7 @@ fn no_allocation_in_any_preset() {
                 push_frame(&mut det, 3, t, &ego, pts);
                 total += det.detect(t, &ego, &mut out).unwrap();
             }
-            det.reset();
+            det.reset().expect("reset");
             total
         });
         assert_eq!((allocs, frees), (0, 0), "{}: heap used", preset.name());

@@ -10,18 +10,18 @@ use std::collections::HashMap;
 use std::path::PathBuf;
 
 use kpbev::model_file::{write_model, Dtype, Tensor};
+use kpbev_core::arena::{align_offset, carve_maps, Carver};
 use kpbev_core::frame::aggregate::aggregate;
 use kpbev_core::frame::sweeps::{SweepStore, META_WORDS, SENSOR_WORDS};
 use kpbev_core::grid::anchors::{build_anchors, Anchors};
 use kpbev_core::grid::hash::{slots_for, CellTable};
 use kpbev_core::grid::neighbors::{IndexBuffers, RadiusIndex};
 use kpbev_core::model::config::STAGES;
+use kpbev_core::model::plan::{dims, Part, Plan, Section, Slot, SlotSize, SLOTS};
 use kpbev_core::model::safetensors::SafeTensors;
-use kpbev_core::model::weights::{pack, weight_sizes, WeightCursor};
-use kpbev_core::nn::backbone::{backbone, dims, BackboneBuffers};
-use kpbev_core::nn::fpn::{fpn, FpnBuffers};
-use kpbev_core::nn::head::{heads, HeadBuffers};
-use kpbev_core::nn::sparse::{mark_nonzero, Exec, Map, View, ZERO_BG};
+use kpbev_core::model::weights::{pack, weight_sizes, WeightCursor, Weights};
+use kpbev_core::nn::execute::execute;
+use kpbev_core::nn::sparse::{mark_nonzero, Exec, View, ZERO_BG};
 use kpbev_core::point::kpconv::Rows;
 use kpbev_core::point::preprocess::{preprocess, PreBuffers};
 use kpbev_core::post::decode::{decode, DecodeBuffers};
@@ -180,16 +180,6 @@ fn check_boxes(r: &mut Report, what: &str, got: &[f32], want: &[f32]) {
     r.rows.push((format!("{what} sizes, yaw"), Err { abs: worst[2], scaled: worst[3] }, 0.0));
 }
 
-/// A map run dense: no mask or background.
-fn dense(x: &mut Vec<f32>) -> Map<'_> {
-    Map { x: x.as_mut_slice(), mask: &mut [], bg: &mut [] }
-}
-
-/// A map with its own mask and background.
-fn m<'a>(x: &'a mut Vec<f32>, s: &'a mut (Vec<u8>, Vec<f32>)) -> Map<'a> {
-    Map { x: x.as_mut_slice(), mask: s.0.as_mut_slice(), bg: s.1.as_mut_slice() }
-}
-
 fn caps() -> Capacities {
     Capacities { max_sensors: 1, sweeps_per_sensor: 1, max_points_per_sweep: 10_000, max_detections: 500 }
 }
@@ -220,10 +210,11 @@ fn end_to_end(r: &mut Report, model: &[u8], g: &HashMap<&str, &[f32]>, pts: &[Ra
 /// Every stage through the core's public stage functions, each fed the reference's input.
 fn stage_by_stage(r: &mut Report, cfg: &Config, model: &[u8], g: &HashMap<&str, &[f32]>, pts: &[RadarPoint]) {
     let st = SafeTensors::parse(model).expect("parse");
-    let sizes = weight_sizes(cfg).expect("sizes");
+    let plan = Plan::new(cfg).expect("plan");
+    let sizes = weight_sizes(&plan).expect("sizes");
     let (mut w, mut b) = (vec![0f32; sizes.weights], vec![0f32; sizes.biases]);
-    pack(cfg, &st, &mut w, &mut b).expect("pack");
-    let mut wc = WeightCursor::new(&w, &b);
+    pack(cfg, &plan, &st, &mut w, &mut b).expect("pack");
+    let mut wc = WeightCursor::new(&plan, Weights::new(&w, &b));
 
     // Aggregation (the frame is the dataset's: it is not stored in the golden files).
     let per_sweep = pts.len();
@@ -270,7 +261,7 @@ fn stage_by_stage(r: &mut Report, cfg: &Config, model: &[u8], g: &HashMap<&str, 
         let c = pre.channels as usize;
         let (mut ping, mut pong) = (vec![0f32; n * c], vec![0f32; n * c]);
         let buf = PreBuffers { ping: &mut ping, pong: &mut pong, scratch: sb.scratch() };
-        preprocess(&pre, k, &index, &pos, n, &mut feat, cp, &mut wc, buf, None).expect("preprocess");
+        preprocess(&pre, &index, &pos, n, &mut feat, cp, &mut wc, buf, None).expect("preprocess");
         r.check("preprocess", &feat, g["points.out"], 1e-4);
     }
 
@@ -307,15 +298,15 @@ fn stage_by_stage(r: &mut Report, cfg: &Config, model: &[u8], g: &HashMap<&str, 
         let mut anchor_feat = vec![0f32; a * rc];
         match cfg.renderer {
             Renderer::PointPillars => {
-                let layer = wc.linear(cp + 4, rc).expect("linear");
+                let layer = wc.take(Part::PillarsLinear { scale: i as u8 }, cp + 4, rc).expect("linear");
                 let s = sb.scratch();
                 render_pillars(&cfg.grid, i, &pos, rows, &anchors, &pa, &layer, s.input, s.out, &mut anchor_feat);
             }
             Renderer::Kpbev => {
                 let layers = KpbevLayers {
-                    linear1: wc.linear(cp + 7, rc).expect("linear1"),
-                    kpconv: wc.kpconv(rc, rc, k).expect("kpconv"),
-                    linear2: wc.linear(rc, rc).expect("linear2"),
+                    linear1: wc.take(Part::KpbevLinear1 { scale: i as u8 }, cp + 7, rc).expect("linear1"),
+                    kpconv: wc.take(Part::KpbevKpConv { scale: i as u8 }, rc, rc).expect("kpconv"),
+                    linear2: wc.take(Part::KpbevLinear2 { scale: i as u8 }, rc, rc).expect("linear2"),
                 };
                 let (rho, rho_k) = cfg.kpbev_radius(i);
                 let index = RadiusIndex::build(
@@ -351,27 +342,18 @@ fn stage_by_stage(r: &mut Report, cfg: &Config, model: &[u8], g: &HashMap<&str, 
         grids.push(grid);
     }
 
-    // Backbone, on the reference's grids.
-    let (h0, w0) = dims(cfg, 0);
-    let sc = cfg.stem_channels as usize;
-    let big = (0..STAGES)
-        .map(|s| {
-            let (h, w) = dims(cfg, s);
-            let c = cfg.stage_in(s).max(cfg.stage_out(s)).max(cfg.stage_widths[s] as usize);
-            c * h * w
-        })
-        .max()
-        .unwrap();
-    let stage_len = |s: usize| {
-        let (h, w) = dims(cfg, s + 1);
-        (cfg.stage_out(s) + rc) * h * w
-    };
-    let (mut s0, mut s1, mut s2, mut s3) =
-        (vec![0f32; stage_len(0)], vec![0f32; stage_len(1)], vec![0f32; stage_len(2)], vec![0f32; stage_len(3)]);
-    let (mut stem_a, mut stem_b) = (vec![0f32; sc * h0 * w0], vec![0f32; sc * h0 * w0]);
-    let (mut t1, mut t2, mut x0, mut x1) = (vec![0f32; big], vec![0f32; big], vec![0f32; big], vec![0f32; big]);
-    // The backbone runs sparse (masks from the grids' nonzero cells), so the golden files also
-    // check the sparse path; FPN and heads below start from the reference's dense maps.
+    // The CNN through the plan's executor, section by section, each fed the reference's input:
+    // the backbone on the reference's grids (sparse, masks from the grids' nonzero cells, so
+    // the golden files also check the sparse path), the FPN on the reference's stage outputs
+    // and the heads on the reference's FPN output (both dense).
+    let weights = Weights::new(&w, &b);
+    let slots: [SlotSize; SLOTS] = std::array::from_fn(|i| plan.slot(Slot::ALL[i]));
+    let mut dry = Carver::dry();
+    carve_maps(&mut dry, &slots).expect("carve");
+    let mut raw = vec![0u8; dry.used() + 64];
+    let off = align_offset(&raw);
+    let mut carver = Carver::new(&mut raw[off..]);
+    let mut maps = carve_maps(&mut carver, &slots).expect("carve");
     let masks: Vec<Vec<u8>> = (0..grids.len())
         .map(|i| {
             let (h, w) = dims(cfg, i);
@@ -380,77 +362,34 @@ fn stage_by_stage(r: &mut Report, cfg: &Config, model: &[u8], g: &HashMap<&str, 
             m
         })
         .collect();
-    let grid_refs: Vec<View<'_>> =
+    let mut gv: Vec<View<'_>> =
         grids.iter().zip(masks.iter()).map(|(v, m)| View { x: v.as_slice(), mask: m, bg: &ZERO_BG }).collect();
-    let side = |_| (vec![0u8; h0 * w0], vec![0f32; 1024]);
-    let mut sides: Vec<(Vec<u8>, Vec<f32>)> = (0..10).map(side).collect();
-    {
-        let [a, b, c, d, e, f, g2, h, i, j] = &mut sides[..] else { unreachable!() };
-        let mut buf = BackboneBuffers {
-            stem: [m(&mut stem_a, a), m(&mut stem_b, b)],
-            stage_out: [m(&mut s0, c), m(&mut s1, d), m(&mut s2, e), m(&mut s3, f)],
-            t1: m(&mut t1, g2),
-            t2: m(&mut t2, h),
-            x: [m(&mut x0, i), m(&mut x1, j)],
-        };
-        backbone(cfg, &grid_refs, &mut wc, &mut buf, Exec { fork: None, sparse: true }).expect("backbone");
-        for s in 0..STAGES {
-            let (h, w) = dims(cfg, s + 1);
-            let len = cfg.stage_out(s) * h * w;
-            r.check(
-                &format!("backbone.stage.{s}"),
-                &buf.stage_out[s].x[..len],
-                g[format!("backbone.stage.{s}").as_str()],
-                1e-4,
-            );
-        }
+    gv.resize(4, View { x: &[], mask: &[], bg: &[] });
+    let sparse = Exec { fork: None, sparse: true };
+    execute(&plan, plan.section(Section::Backbone), &weights, &gv, &mut maps, sparse).expect("backbone");
+    for s in 0..STAGES {
+        let (h, w) = dims(cfg, s + 1);
+        let len = cfg.stage_out(s) * h * w;
+        let name = format!("backbone.stage.{s}");
+        let x = &mut maps[Slot::StageOut(s as u8).index()].x;
+        r.check(&name, &x[..len], g[name.as_str()], 1e-4);
+        x[..len].copy_from_slice(g[name.as_str()]);
     }
-
-    // FPN, on the reference's stage outputs.
-    let mut stages: Vec<Vec<f32>> = (0..STAGES)
-        .map(|s| {
-            let mut v = vec![0f32; stage_len(s)];
-            let want = g[format!("backbone.stage.{s}").as_str()];
-            v[..want.len()].copy_from_slice(want);
-            v
-        })
-        .collect();
-    let fc = cfg.fpn_channels as usize;
+    execute(&plan, plan.section(Section::Fpn), &weights, &gv, &mut maps, Exec::DENSE).expect("fpn");
     let hs = cfg.head_stage();
-    let level_len = |j: usize| {
-        let (h, w) = dims(cfg, j + 1);
-        fc * h * w
-    };
-    let (mut l0, mut l1, mut l2, mut l3) =
-        (vec![0f32; level_len(0)], vec![0f32; level_len(1)], vec![0f32; level_len(2)], vec![0f32; level_len(3)]);
-    let mut up = vec![0f32; level_len(0)];
-    {
-        let [a, bb, c, d] = &mut stages[..] else { unreachable!() };
-        let stage_refs: [Map<'_>; STAGES] = [dense(a), dense(bb), dense(c), dense(d)];
-        let mut buf =
-            FpnBuffers { level: [dense(&mut l0), dense(&mut l1), dense(&mut l2), dense(&mut l3)], up: dense(&mut up) };
-        fpn(cfg, &stage_refs, &mut wc, &mut buf, Exec::DENSE).expect("fpn");
-        for j in hs..STAGES {
-            r.check(&format!("fpn.level.{j}"), &buf.level[j].x[..], g[format!("fpn.level.{j}").as_str()], 1e-4);
-        }
+    for j in hs..STAGES {
+        let name = format!("fpn.level.{j}");
+        let x = &maps[Slot::Level(j as u8).index()].x;
+        r.check(&name, &x[..g[name.as_str()].len()], g[name.as_str()], 1e-4);
     }
-
-    // Heads, on the reference's FPN output.
+    let top = format!("fpn.level.{hs}");
+    maps[Slot::Level(hs as u8).index()].x[..g[top.as_str()].len()].copy_from_slice(g[top.as_str()]);
+    execute(&plan, plan.section(Section::Heads), &weights, &gv, &mut maps, Exec::DENSE).expect("heads");
     let (hh, hw) = dims(cfg, cfg.head_stride_log2 as usize);
     let plane = hh * hw;
-    let hc = cfg.head_channels as usize;
     let nc = cfg.num_classes as usize;
-    let groups = cfg.groups().len();
-    let (mut ta, mut tb) = (vec![0f32; hc * plane], vec![0f32; hc * plane]);
-    let (mut cls, mut reg) = (vec![0f32; nc * plane], vec![0f32; groups * 6 * plane]);
-    {
-        let mut buf =
-            HeadBuffers { tower: [dense(&mut ta), dense(&mut tb)], cls: dense(&mut cls), reg: dense(&mut reg) };
-        let x = View { x: g[format!("fpn.level.{hs}").as_str()], mask: &[], bg: &[] };
-        heads(cfg, x, &mut wc, &mut buf, Exec::DENSE).expect("heads");
-    }
-    r.check("heads.cls", &cls, g["heads.cls"], 1e-4);
-    r.check("heads.reg", &reg, g["heads.reg"], 1e-4);
+    r.check("heads.cls", &maps[Slot::Cls.index()].x[..g["heads.cls"].len()], g["heads.cls"], 1e-4);
+    r.check("heads.reg", &maps[Slot::Reg.index()].x[..g["heads.reg"].len()], g["heads.reg"], 1e-4);
 
     // Decoding and NMS, on the reference's head maps.
     let mut keys = vec![0u64; nc * plane];

@@ -6,11 +6,12 @@
 
 use crate::common::*;
 use kpbev::model_file::Dtype;
+use kpbev_core::model::plan::Slot;
 use kpbev_core::model::ModelFile;
 use kpbev_core::nn::conv::{conv2d_reference, ConvShape};
-use kpbev_core::nn::fpn::upsample2;
+use kpbev_core::nn::upsample::upsample2;
 use kpbev_core::{Detection, Detector, Pose, Preset};
-use kpbev_gpu::plan::{plan, Op, BUFFERS};
+use kpbev_gpu::plan::{plan, Buf, Op};
 use kpbev_gpu::{GpuError, GpuPrecision, WgpuBackbone};
 
 /// The GPU backend of `model`, or None with the reason printed (a failure when one is expected).
@@ -35,7 +36,7 @@ fn local<'a>(model: &[u8], caps: &kpbev_core::Capacities, arena: &'a mut Vec<u8>
 }
 
 fn run(det: &mut Detector<'_>, pts: &[kpbev_core::RadarPoint], out: &mut [Detection]) -> (Vec<f32>, Vec<f32>, usize) {
-    det.reset();
+    det.reset().expect("reset");
     det.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, pts).expect("push");
     let n = det.detect(0, &Pose::IDENTITY, out).expect("detect");
     let (c, r) = det.head_maps().expect("head maps");
@@ -204,7 +205,7 @@ fn plan_on_the_cpu_equals_the_detector() {
         }
         for op in &pl.ops {
             match *op {
-                Op::Conv { layer, src, dst, h, w: width, stride, accumulate, relu } => {
+                Op::Conv { layer, src, dst, h, w: width, stride, accumulate, relu, .. } => {
                     let packed = kpbev_core::model::weights::Packed {
                         w: &w[layer.w_off..layer.w_off + layer.c_out * layer.c_in * layer.k * layer.k],
                         bias: &b[layer.b_off..layer.b_off + layer.c_out],
@@ -228,8 +229,8 @@ fn plan_on_the_cpu_equals_the_detector() {
         }
         let mut det = detector(&m, &caps);
         let (cc, rc, _) = run(&mut det, &frames[0], &mut out);
-        let cls_at = BUFFERS.iter().position(|b| *b == kpbev_gpu::plan::Buf::Cls).unwrap();
-        let reg_at = BUFFERS.iter().position(|b| *b == kpbev_gpu::plan::Buf::Reg).unwrap();
+        let cls_at = Buf::Slot(Slot::Cls).index();
+        let reg_at = Buf::Slot(Slot::Reg).index();
         let (wc, wr) = (worst(&mem[cls_at][..pl.cls_len], &cc), worst(&mem[reg_at][..pl.reg_len], &rc));
         assert!(wc <= 1e-4 && wr <= 1e-4, "{}: plan on the CPU off by {wc:e} / {wr:e}", p.name());
     }

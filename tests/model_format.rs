@@ -150,3 +150,41 @@ fn kernel_tables_are_the_reference_file() {
         assert!((r - rho * u[0].hypot(u[1])).abs() < 1e-5, "{r}");
     }
 }
+
+/// Two layers of equal size but different shape swapped in a model file (each tensor carries
+/// the other's name) are refused by name, at the first of them in layer order: the file is
+/// checked tensor by tensor against the plan's names and shapes, not by counting floats. (Two
+/// layers of equal shape swapped are just other weights: no file format can tell.)
+#[test]
+fn swapped_equal_sized_layers_name_the_tensor() {
+    let numel = |t: &kpbev::model_file::Tensor| t.1.iter().product::<usize>();
+    let mut tried = 0;
+    for p in Preset::ALL {
+        for size in [kpbev_core::Size::Compact, kpbev_core::Size::Paper] {
+            let cfg = kpbev::model_file::preset_config(p, kpbev_core::GridKind::Astyx, size);
+            let tensors = random_model(&cfg, 3).unwrap();
+            let layers: Vec<usize> = (0..tensors.len())
+                .filter(|&i| tensors[i].0.ends_with(".weight") && !tensors[i].0.ends_with(".bn.weight"))
+                .collect();
+            // The first pair of layers with as many weights and other shapes.
+            let pair = layers.iter().enumerate().find_map(|(n, &i)| {
+                let other = |j: &&usize| numel(&tensors[i]) == numel(&tensors[**j]) && tensors[i].1 != tensors[**j].1;
+                layers[n + 1..].iter().find(other).map(|&j| (i, j))
+            });
+            let Some((i, j)) = pair else { continue };
+            let mut swapped = tensors.clone();
+            swapped[i].0.clone_from(&tensors[j].0);
+            swapped[j].0.clone_from(&tensors[i].0);
+            let m = write_model(&cfg, &swapped, Dtype::F32);
+            let what = format!("{} {size:?}: {} <-> {}", p.name(), tensors[i].0, tensors[j].0);
+            match arena_bytes(&m, &caps(1)) {
+                Err(Error::InvalidModel { fault: kpbev_core::ModelFault::BadShape, tensor }) => {
+                    assert_eq!(tensor.as_str(), tensors[i].0, "{what}")
+                }
+                other => panic!("{what}: {other:?}"),
+            }
+            tried += 1;
+        }
+    }
+    assert!(tried >= 8, "only {tried} configurations have two equal-sized layers of other shapes");
+}

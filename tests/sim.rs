@@ -335,7 +335,7 @@ fn sim_keyframes_feed_the_detector() {
         let kf = nusc.keyframe(&tok, &SweepOptions::default()).expect("keyframe");
         let (new_scene, new) = pushed.take(&kf);
         if new_scene {
-            stream.reset();
+            stream.reset().expect("reset");
         }
         for s in new {
             stream
@@ -344,7 +344,7 @@ fn sim_keyframes_feed_the_detector() {
         }
         let ns = stream.detect(kf.timestamp_us, &kf.ego_to_world, &mut out_s).expect("detect");
         let stats = *stream.stats();
-        fresh.reset();
+        fresh.reset().expect("reset");
         for s in &kf.sweeps {
             fresh
                 .push_sweep(s.sensor, s.timestamp_us, &s.sensor_to_ego, &s.ego_to_world, &s.radar_points())

@@ -1,6 +1,7 @@
-//! The memory plan: every buffer's size from the config and capacities, carved from the
-//! caller's arena in one fixed order. The same carving code runs "dry" to compute
-//! [`arena_bytes`], so the size and the layout cannot disagree.
+//! The memory plan: every buffer's size from the config, the network's [`Plan`] and the
+//! capacities, carved from the caller's arena in one fixed order. The same carving code runs
+//! "dry" to compute [`arena_bytes`], so the size and the layout cannot disagree. The CNN's
+//! maps are the plan's slots, each as large as the plan's largest use of it.
 //!
 //! Layout: `[persistent | frame grids | phase]`. Persistent: sweep rings, packed weights.
 //! The phase region is shared by lifetime: the point stages (aggregation → rendering) use it
@@ -13,11 +14,9 @@ use bytemuck::Pod;
 use crate::error::{Capacity, Error};
 use crate::frame::sweeps::{META_WORDS, POINT_FLOATS, SENSOR_WORDS};
 use crate::grid::hash::slots_for;
-use crate::model::config::{Config, MAX_DETECTIONS_LIMIT, MAX_SCALES, RAW_FEATURES, REG_OUTPUTS, STAGES};
-use crate::model::weights::{weight_sizes, WeightDtype};
-use crate::nn::backbone::BackboneBuffers;
-use crate::nn::fpn::FpnBuffers;
-use crate::nn::head::HeadBuffers;
+use crate::model::config::{Config, MAX_DETECTIONS_LIMIT, MAX_SCALES, RAW_FEATURES, STAGES};
+use crate::model::plan::{Plan, Slot, SlotSize, SLOTS};
+use crate::model::weights::WeightDtype;
 use crate::nn::sparse::Map;
 use crate::point::scratch::Scratch;
 use crate::post::decode::DecodeBuffers;
@@ -54,8 +53,6 @@ pub struct Sizes {
     pub grid_len: [usize; MAX_SCALES],
     /// Cells of the plane at each scale 0 ..= 4 (scales past the model's: 0).
     pub cells: [usize; STAGES + 1],
-    /// Background entries each map keeps: its most channels.
-    pub map_channels: usize,
     pub index_slots: usize,
     pub max_neighbors: usize,
     pub acc_len: usize,
@@ -64,16 +61,8 @@ pub struct Sizes {
     pub f16: bool,
     pub kpbev: bool,
     pub render_channels: usize,
-    pub stem_len: usize,
-    pub stage_len: [usize; STAGES],
-    pub t1_len: usize,
-    pub t2_len: usize,
-    pub x_len: usize,
-    pub level_len: [usize; STAGES],
-    pub up_len: usize,
-    pub tower_len: usize,
-    pub cls_len: usize,
-    pub reg_len: usize,
+    /// The CNN's maps: the plan's slots, in [`Slot::ALL`] order.
+    pub slots: [SlotSize; SLOTS],
     /// Cells of the head maps.
     pub head_cells: usize,
     pub cand_len: usize,
@@ -93,8 +82,8 @@ fn add(a: usize, b: usize) -> Result<usize, Error> {
 }
 
 impl Sizes {
-    /// Checks the capacities and derives every size.
-    pub fn new(cfg: &Config, caps: &Capacities, dtype: WeightDtype) -> Result<Sizes, Error> {
+    /// Checks the capacities and derives every size (`plan` is `cfg`'s).
+    pub fn new(cfg: &Config, plan: &Plan, caps: &Capacities, dtype: WeightDtype) -> Result<Sizes, Error> {
         let zero = |capacity, v: u32| Err(Error::CapacityExceeded { capacity, limit: 0, requested: v as u64 });
         if caps.max_sensors == 0 {
             return zero(Capacity::Sensors, 0);
@@ -132,50 +121,17 @@ impl Sizes {
         let k = cfg.kernel_points as usize;
         let c_in_max = rc.max(pre_channels).max(RAW_FEATURES);
         let acc_len = add(mul(k, c_in_max)?, c_in_max)?;
-        let ws = weight_sizes(cfg)?;
 
         let plane = |s: usize| mul(g.width(s), g.height(s));
         let mut cells = [0; STAGES + 1];
         for (s, c) in cells.iter_mut().enumerate() {
             *c = plane(s)?;
         }
-        let stem_len = mul(cfg.stem_channels as usize, plane(0)?)?;
-        let mut stage_len = [0; STAGES];
-        let (mut t1_len, mut t2_len, mut x_len) = (0, 0, 0);
-        for (s, len) in stage_len.iter_mut().enumerate() {
-            let concat = if s + 1 < cfg.num_scales() { rc } else { 0 };
-            *len = mul(cfg.stage_out(s) + concat, plane(s + 1)?)?;
-            let w = cfg.stage_widths[s] as usize;
-            t1_len = t1_len.max(mul(w, plane(s)?)?);
-            t2_len = t2_len.max(mul(w, plane(s + 1)?)?);
-            x_len = x_len.max(mul(cfg.stage_out(s), plane(s + 1)?)?);
-        }
-        let f = cfg.fpn_channels as usize;
-        let mut level_len = [0; STAGES];
-        let mut up_len = 0;
-        for (j, l) in level_len.iter_mut().enumerate().skip(cfg.head_stage()) {
-            *l = mul(f, plane(j + 1)?)?;
-            up_len = up_len.max(*l);
+        let mut slots = [SlotSize::default(); SLOTS];
+        for (size, slot) in slots.iter_mut().zip(Slot::ALL) {
+            *size = plan.slot(slot);
         }
         let hp = plane(cfg.head_stride_log2 as usize)?;
-        // A tower buffer also takes a group's fused classification + regression conv.
-        let head_out = cfg.groups().iter().map(|g| g.num_classes as usize + REG_OUTPUTS).max().unwrap_or(0);
-        let tower_len = mul((cfg.head_channels as usize).max(head_out), hp)?;
-        let cls_len = mul(cfg.num_classes as usize, hp)?;
-        let reg_len = mul(cfg.num_groups as usize * REG_OUTPUTS, hp)?;
-        let widest = (0..STAGES).map(|s| (cfg.stage_out(s) + rc).max(cfg.stage_widths[s] as usize)).max();
-        let map_channels = [
-            widest.unwrap_or(0),
-            cfg.stem_channels as usize,
-            f,
-            cfg.head_channels as usize,
-            head_out,
-            cfg.num_classes as usize,
-            cfg.num_groups as usize * REG_OUTPUTS,
-        ]
-        .into_iter()
-        .max()
-        .unwrap_or(0);
         let mut s = Sizes {
             sensors,
             rings,
@@ -187,27 +143,17 @@ impl Sizes {
             anchors,
             grid_len,
             cells,
-            map_channels,
             index_slots: slots_for(points),
             max_neighbors: cfg.max_neighbors as usize,
             acc_len,
-            weights: ws.weights,
-            biases: ws.biases,
+            weights: plan.weight_len(),
+            biases: plan.bias_len(),
             f16: dtype == WeightDtype::F16,
             kpbev: cfg.renderer == crate::model::config::Renderer::Kpbev,
             render_channels: rc,
-            stem_len,
-            stage_len,
-            t1_len,
-            t2_len,
-            x_len,
-            level_len,
-            up_len,
-            tower_len,
-            cls_len,
-            reg_len,
+            slots,
             head_cells: hp,
-            cand_len: cls_len,
+            cand_len: mul(cfg.num_classes as usize, hp)?,
             top_k: cfg.pre_nms_top_k as usize,
             phase_bytes: 0,
             total: 0,
@@ -265,11 +211,12 @@ impl<'b> Carver<'b> {
         }
         let (head, tail) = rest.split_at_mut(padded);
         self.rest = Some(tail);
-        let region = head.get_mut(..bytes).unwrap_or(&mut []);
+        let region = head.get_mut(..bytes).ok_or_else(|| Error::internal("arena: padding shorter than its region"))?;
         if region.is_empty() {
             return Ok(&mut []);
         }
-        bytemuck::try_cast_slice_mut(region).map_err(|_| Error::ArenaTooSmall { needed: self.used, given: 0 })
+        // Every region starts 64-byte aligned and holds whole elements: a failed cast is a bug.
+        bytemuck::try_cast_slice_mut(region).map_err(|_| Error::internal("arena: a region is misaligned"))
     }
 }
 
@@ -303,7 +250,7 @@ pub fn carve_persistent<'b, T: Pod>(c: &mut Carver<'b>, s: &Sizes) -> Result<Per
         if raw.is_empty() {
             return Ok(&mut []);
         }
-        bytemuck::try_cast_slice_mut(raw).map_err(|_| Error::ArenaTooSmall { needed: 0, given: 0 })
+        bytemuck::try_cast_slice_mut(raw).map_err(|_| Error::internal("arena: a region is misaligned"))
     };
     let meta = c.take(mul(slots, META_WORDS)?)?;
     let sensors = c.take(mul(s.sensors, SENSOR_WORDS)?)?;
@@ -392,51 +339,35 @@ fn point_phase_bytes<T: Pod>(s: &Sizes) -> Result<usize, Error> {
 
 /// Buffers of the CNN stages and decoding.
 pub struct CnnPhase<'b> {
-    pub backbone: BackboneBuffers<'b>,
-    pub fpn: FpnBuffers<'b>,
-    pub head: HeadBuffers<'b>,
+    /// The plan's slots, in [`Slot::ALL`] order.
+    pub maps: [Map<'b>; SLOTS],
     pub decode: DecodeBuffers<'b>,
 }
 
-/// A map of `len` values over `cells` cells, with its mask and background.
-fn map<'b>(c: &mut Carver<'b>, s: &Sizes, len: usize, cells: usize) -> Result<Map<'b>, Error> {
-    let cells = if len > 0 { cells } else { 0 };
-    Ok(Map { x: c.take(len)?, mask: c.take(cells)?, bg: c.take(if len > 0 { s.map_channels } else { 0 })? })
+/// A map of a slot: its values, mask and background (nothing for a slot the network never uses).
+fn map<'b>(c: &mut Carver<'b>, size: SlotSize) -> Result<Map<'b>, Error> {
+    let used = size.len > 0;
+    Ok(Map {
+        x: c.take(size.len)?,
+        mask: c.take(if used { size.cells } else { 0 })?,
+        bg: c.take(if used { size.channels } else { 0 })?,
+    })
 }
 
-/// Carves the CNN buffers from the phase region. The head maps come first after the backbone
-/// buffers' fixed order, so `Detector::head_maps` can find them after `detect`.
+/// Carves the CNN's maps from the phase region, one per slot in [`Slot::ALL`] order (the head
+/// maps first, so `Detector::head_maps` finds them after `detect`), then decoding's buffers.
 pub fn carve_cnn<'b>(c: &mut Carver<'b>, s: &Sizes) -> Result<CnnPhase<'b>, Error> {
-    let n = &s.cells;
-    let hc = s.head_cells;
-    let head = HeadBuffers {
-        cls: map(c, s, s.cls_len, hc)?,
-        reg: map(c, s, s.reg_len, hc)?,
-        tower: [map(c, s, s.tower_len, hc)?, map(c, s, s.tower_len, hc)?],
-    };
-    let backbone = BackboneBuffers {
-        stem: [map(c, s, s.stem_len, n[0])?, map(c, s, s.stem_len, n[0])?],
-        stage_out: [
-            map(c, s, s.stage_len[0], n[1])?,
-            map(c, s, s.stage_len[1], n[2])?,
-            map(c, s, s.stage_len[2], n[3])?,
-            map(c, s, s.stage_len[3], n[4])?,
-        ],
-        // t1 holds a stride-1 bottleneck conv's output at a stage's input scale (0 at most).
-        t1: map(c, s, s.t1_len, n[0])?,
-        t2: map(c, s, s.t2_len, n[1])?,
-        x: [map(c, s, s.x_len, n[1])?, map(c, s, s.x_len, n[1])?],
-    };
-    let fpn = FpnBuffers {
-        level: [
-            map(c, s, s.level_len[0], n[1])?,
-            map(c, s, s.level_len[1], n[2])?,
-            map(c, s, s.level_len[2], n[3])?,
-            map(c, s, s.level_len[3], n[4])?,
-        ],
-        up: map(c, s, s.up_len, n[1])?,
-    };
+    let maps = carve_maps(c, &s.slots)?;
     let decode =
         DecodeBuffers { keys: c.take(s.cand_len)?, boxes: c.take(mul(s.top_k, 5)?)?, keep: c.take(s.max_detections)? };
-    Ok(CnnPhase { backbone, fpn, head, decode })
+    Ok(CnnPhase { maps, decode })
+}
+
+/// Carves one map per slot, in [`Slot::ALL`] order.
+pub fn carve_maps<'b>(c: &mut Carver<'b>, slots: &[SlotSize; SLOTS]) -> Result<[Map<'b>; SLOTS], Error> {
+    let mut maps: [Map<'b>; SLOTS] = core::array::from_fn(|_| Map { x: &mut [], mask: &mut [], bg: &mut [] });
+    for (m, size) in maps.iter_mut().zip(slots) {
+        *m = map(c, *size)?;
+    }
+    Ok(maps)
 }

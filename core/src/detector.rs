@@ -18,12 +18,11 @@ use crate::grid::hash::CellTable;
 use crate::grid::neighbors::{IndexBuffers, RadiusIndex};
 use crate::model::config::{Config, Renderer};
 use crate::model::file::ModelFile;
+use crate::model::plan::{Part, Plan, Section, SLOTS};
 use crate::model::safetensors::SafeTensors;
-use crate::model::weights::{pack, WeightCursor, WeightDtype};
-use crate::nn::backbone::backbone;
-use crate::nn::fpn::fpn;
-use crate::nn::head::heads;
-use crate::nn::sparse::{Exec, View, ZERO_BG};
+use crate::model::weights::{pack, WeightCursor, WeightDtype, Weights};
+use crate::nn::execute::execute;
+use crate::nn::sparse::{Exec, Map, View, ZERO_BG};
 use crate::num::Elem;
 use crate::point::kpconv::Rows;
 use crate::point::preprocess::{preprocess, PreBuffers};
@@ -53,13 +52,15 @@ pub enum Precision {
 /// oversized request on a 32-bit target is `CapacityExceeded { capacity: ArenaSize, .. }`.
 pub fn arena_bytes(model: &[u8], caps: &Capacities) -> Result<usize, Error> {
     let p = ModelFile::parse(model)?;
-    Sizes::new(&p.cfg, caps, p.dtype)?.arena_bytes()
+    Sizes::new(&p.cfg, &Plan::new(&p.cfg)?, caps, p.dtype)?.arena_bytes()
 }
 
 /// The detector. Lives in the caller's arena; see the crate docs for the contract.
 /// `Send` (it can move to another thread), not `Sync` (one thread uses it at a time).
 pub struct Detector<'a> {
     cfg: Config,
+    /// The network, as the layers and CNN ops every stage reads.
+    plan: Plan,
     caps: Capacities,
     sizes: Sizes,
     precision: Precision,
@@ -79,16 +80,20 @@ impl<'a> Detector<'a> {
     /// On error nothing is kept (the arena's contents are unspecified).
     pub fn new(model: &[u8], caps: &Capacities, arena: &'a mut [u8]) -> Result<Detector<'a>, Error> {
         let p = ModelFile::parse(model)?;
-        let sizes = Sizes::new(&p.cfg, caps, p.dtype)?;
+        let plan = Plan::new(&p.cfg)?;
+        let sizes = Sizes::new(&p.cfg, &plan, caps, p.dtype)?;
         let needed = sizes.arena_bytes()?;
-        if arena.len() < needed {
-            return Err(Error::ArenaTooSmall { needed, given: arena.len() });
+        let given = arena.len();
+        if given < needed {
+            return Err(Error::ArenaTooSmall { needed, given });
         }
         let off = align_offset(arena);
-        let arena = arena.get_mut(off..off + sizes.total).ok_or(Error::ArenaTooSmall { needed, given: 0 })?;
+        // `needed` covers the worst alignment offset (63 bytes), so this cannot fail.
+        let arena = arena.get_mut(off..off + sizes.total).ok_or_else(|| Error::internal("arena: alignment slack"))?;
         let precision = if p.dtype == WeightDtype::F16 { Precision::F16 } else { Precision::F32 };
         let mut det = Detector {
             cfg: p.cfg,
+            plan,
             caps: *caps,
             sizes,
             precision,
@@ -111,7 +116,7 @@ impl<'a> Detector<'a> {
     fn init<T: Elem>(&mut self, st: &SafeTensors<'_>) -> Result<(), Error> {
         let mut c = Carver::new(&mut *self.arena);
         let per = carve_persistent::<T>(&mut c, &self.sizes)?;
-        pack(&self.cfg, st, per.weights, per.biases)?;
+        pack(&self.cfg, &self.plan, st, per.weights, per.biases)?;
         per.sensors.fill(0);
         Ok(())
     }
@@ -119,6 +124,11 @@ impl<'a> Detector<'a> {
     /// The validated config of the model.
     pub fn config(&self) -> &Config {
         &self.cfg
+    }
+
+    /// The network's plan (layers and CNN ops) this detector runs.
+    pub fn plan(&self) -> &Plan {
+        &self.plan
     }
 
     /// The capacities fixed at init.
@@ -176,13 +186,15 @@ impl<'a> Detector<'a> {
     }
 
     /// Forgets every stored sweep; the weights stay. The next `detect` sees an empty frame.
-    pub fn reset(&mut self) {
+    /// `Internal` only if the arena no longer carves as it did in `new` (a bug; then nothing
+    /// was forgotten).
+    pub fn reset(&mut self) -> Result<(), Error> {
         let mut c = Carver::new(&mut *self.arena);
-        if let Ok(per) = carve_persistent::<u8>(&mut c, &self.sizes) {
-            per.sensors.fill(0);
-        }
+        let per = carve_persistent::<u8>(&mut c, &self.sizes)?;
+        per.sensors.fill(0);
         self.stats = FrameStats::default();
         self.times = StageTimes::default();
+        Ok(())
     }
 
     fn store(&mut self) -> Result<SweepStore<'_>, Error> {
@@ -258,6 +270,7 @@ impl<'a> Detector<'a> {
     fn run<T: Elem>(&mut self, t_ref: u64, pose: &Pose, out: &mut [Detection]) -> Result<usize, Error> {
         let cfg = self.cfg;
         let sizes = self.sizes;
+        let plan = &self.plan;
         let clock = self.clock;
         let now = || clock.map_or(0, |c| c.now_ns());
         let mut stats = FrameStats::default();
@@ -272,7 +285,8 @@ impl<'a> Detector<'a> {
             rings: sizes.rings,
             per_sweep: sizes.per_sweep,
         };
-        let mut wc = WeightCursor::new(&*per.weights, &*per.biases);
+        let weights = Weights::new(&*per.weights, &*per.biases);
+        let mut wc = WeightCursor::new(plan, weights);
         let mut grids = per.grids;
         let mut grid_mask = per.grid_mask;
         let phase = per.phase;
@@ -313,14 +327,12 @@ impl<'a> Detector<'a> {
                 let [first, other] = &mut pp.scratch;
                 let buf = PreBuffers { ping: &mut *pp.ping, pong: &mut *pp.pong, scratch: first.reborrow() };
                 let second = self.fork.map(|fork| Second { fork, scratch: other.reborrow() });
-                stats.neighbor_lists_truncated +=
-                    preprocess(&pre, cfg.kernel_points as usize, &index, pos, n, pp.feat, cp, &mut wc, buf, second)?;
+                stats.neighbor_lists_truncated += preprocess(&pre, &index, pos, n, pp.feat, cp, &mut wc, buf, second)?;
             }
             let t2 = now();
             times.preprocessing_ns = t2.saturating_sub(t1);
             let feat = Rows { data: &*pp.feat, stride: cp, offset: 0, channels: cp };
             let rc = cfg.render_channels as usize;
-            let k = cfg.kernel_points as usize;
             for (i, (grid, mask)) in grids.iter_mut().zip(grid_mask.iter_mut()).enumerate().take(cfg.num_scales()) {
                 let ts = now();
                 grid.fill(T::default());
@@ -337,17 +349,18 @@ impl<'a> Detector<'a> {
                     *s = anchors.len as u32;
                 }
                 let pa = &*pa;
+                let scale = i as u8;
                 match cfg.renderer {
                     Renderer::PointPillars => {
-                        let layer = wc.linear(cp + 4, rc)?;
+                        let layer = wc.take(Part::PillarsLinear { scale }, cp + 4, rc)?;
                         let s = &mut pp.scratch[0];
                         render_pillars(&cfg.grid, i, pos, feat, &anchors, pa, &layer, s.input, s.out, pp.anchor_feat);
                     }
                     Renderer::Kpbev => {
                         let layers = KpbevLayers {
-                            linear1: wc.linear(cp + 7, rc)?,
-                            kpconv: wc.kpconv(rc, rc, k)?,
-                            linear2: wc.linear(rc, rc)?,
+                            linear1: wc.take(Part::KpbevLinear1 { scale }, cp + 7, rc)?,
+                            kpconv: wc.take(Part::KpbevKpConv { scale }, rc, rc)?,
+                            linear2: wc.take(Part::KpbevLinear2 { scale }, rc, rc)?,
                         };
                         let (rho, rho_k) = cfg.kpbev_radius(i);
                         let index = RadiusIndex::build(
@@ -390,23 +403,25 @@ impl<'a> Detector<'a> {
         let g: [&[T]; 4] = [&*grids[0], &*grids[1], &*grids[2], &*grids[3]];
         let th;
         if let Some(plugin) = self.backbone.as_deref_mut() {
-            plugin.forward(&cfg, T::grids(g), cnn.head.cls.x, cnn.head.reg.x)?;
+            let (cls, reg) = head_maps(&mut cnn.maps);
+            plugin.forward(&cfg, T::grids(g), cls, reg)?;
             th = now();
             times.backbone_ns = th.saturating_sub(tb);
         } else {
             let ex = Exec { fork: self.fork, sparse: !self.dense };
             let view = |i: usize| View { x: g[i], mask: &*grid_mask[i], bg: &ZERO_BG };
             let gv = [view(0), view(1), view(2), view(3)];
-            backbone(&cfg, &gv, &mut wc, &mut cnn.backbone, ex)?;
-            fpn(&cfg, &cnn.backbone.stage_out, &mut wc, &mut cnn.fpn, ex)?;
+            for section in [Section::Backbone, Section::Fpn] {
+                execute(plan, plan.section(section), &weights, &gv, &mut cnn.maps, ex)?;
+            }
             th = now();
             times.backbone_ns = th.saturating_sub(tb);
-            let x = cnn.fpn.level.get(cfg.head_stage()).map_or(View { x: &[], mask: &[], bg: &[] }, |l| l.view());
-            heads(&cfg, x, &mut wc, &mut cnn.head, ex)?;
+            execute(plan, plan.section(Section::Heads), &weights, &gv, &mut cnn.maps, ex)?;
         }
         let tn = now();
         times.heads_ns = tn.saturating_sub(th);
-        let kept = decode(&cfg, &*cnn.head.cls.x, &*cnn.head.reg.x, cnn.decode, out, &mut stats);
+        let (cls, reg) = head_maps(&mut cnn.maps);
+        let kept = decode(&cfg, cls, reg, cnn.decode, out, &mut stats);
         let te = now();
         times.nms_ns = te.saturating_sub(tn);
         times.total_ns = te.saturating_sub(t0);
@@ -423,6 +438,13 @@ impl<'a> Detector<'a> {
         let per = carve_persistent::<u8>(&mut c, &sizes).ok()?;
         let mut cc = Carver::new(per.phase);
         let cnn = carve_cnn(&mut cc, &sizes).ok()?;
-        Some((&*cnn.head.cls.x, &*cnn.head.reg.x))
+        let [cls, reg, ..] = cnn.maps;
+        Some((&*cls.x, &*reg.x))
     }
+}
+
+/// The classification and regression maps: the first two slots ([`Slot::ALL`]).
+fn head_maps<'m>(maps: &'m mut [Map<'_>; SLOTS]) -> (&'m mut [f32], &'m mut [f32]) {
+    let [cls, reg, ..] = maps;
+    (&mut *cls.x, &mut *reg.x)
 }

@@ -222,7 +222,7 @@ pub extern "C" fn kpbev_detect(
 #[no_mangle]
 pub extern "C" fn kpbev_reset(det: *mut kpbev_detector) -> kpbev_status {
     guard(|| {
-        Handle::check(det)?.det_mut().reset();
+        Handle::check(det)?.det_mut().reset()?;
         Ok(())
     })
 }

@@ -14,7 +14,8 @@ use wgpu::util::DeviceExt;
 
 use crate::adapter::{self, Gpu};
 use crate::error::GpuError;
-use crate::plan::{plan, Op, Plan, BUFFERS};
+use crate::plan::{plan, Buf, Op, Plan};
+use kpbev_core::model::plan::Slot;
 
 /// Bytes between two ops' parameter blocks (`min_uniform_buffer_offset_alignment` default).
 const PARAM_STRIDE: u64 = 256;
@@ -145,12 +146,13 @@ impl WgpuBackbone {
         let biases = init_buffer(&gpu, "biases", f32_bytes(&biases), storage);
 
         let act = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST;
-        let bufs: Vec<wgpu::Buffer> = BUFFERS
+        let bufs: Vec<wgpu::Buffer> = plan
+            .sizes
             .iter()
-            .zip(plan.sizes.iter())
+            .enumerate()
             .map(|(b, &n)| {
                 gpu.device.create_buffer(&wgpu::BufferDescriptor {
-                    label: Some(&format!("{b:?}")),
+                    label: Some(&format!("activations {b}")),
                     size: 4 * n.max(1) as u64,
                     usage: act,
                     mapped_at_creation: false,
@@ -354,9 +356,9 @@ impl WgpuBackbone {
                 _ => {}
             }
         }
-        enc.copy_buffer_to_buffer(&self.bufs[crate::plan::Buf::Cls.index()], 0, &self.readback, 0, 4 * cls_len as u64);
+        enc.copy_buffer_to_buffer(&self.bufs[Buf::Slot(Slot::Cls).index()], 0, &self.readback, 0, 4 * cls_len as u64);
         enc.copy_buffer_to_buffer(
-            &self.bufs[crate::plan::Buf::Reg.index()],
+            &self.bufs[Buf::Slot(Slot::Reg).index()],
             0,
             &self.readback,
             4 * cls_len as u64,
@@ -498,7 +500,7 @@ fn op_params(op: &Op, max_groups: u32) -> Result<(Option<[u32; 16]>, [u32; 2]), 
     let too_many =
         |n: usize| GpuError::Device(format!("{n} workgroups exceed the adapter's {max_groups} per dimension"));
     match *op {
-        Op::Conv { layer, src, dst, h, w, stride, accumulate, relu } => {
+        Op::Conv { layer, src, dst, h, w, stride, accumulate, relu, .. } => {
             let oh = kpbev_core::nn::conv::out_size(h, layer.k, stride);
             let ow = kpbev_core::nn::conv::out_size(w, layer.k, stride);
             let tiles_x = ow.div_ceil(TILE);

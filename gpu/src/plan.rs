@@ -1,59 +1,30 @@
-//! The CNN of a config (backbone, FPN, heads; SPEC 6) as a list of GPU operations over named
-//! activation buffers. It walks the network exactly as `core/src/nn/{backbone,fpn,head}.rs`
-//! do, buffer for buffer (the CPU's arena plan is already planned by lifetime), and takes the
-//! layers in the order of `for_each_layer`, so the packed weights line up. Any mismatch of
-//! widths with that order is an error, never a silent shift.
+//! The CNN of a config (backbone, FPN, heads; SPEC 6) as GPU operations over buffers: a
+//! reading of the core's plan (`kpbev_core::model::Plan`), which alone spells out the network.
+//! Each core op becomes a dispatch or a copy on the buffer of its slot; the multi-scale grid
+//! concatenations become uploads into the tails of the stage outputs.
 
-use kpbev_core::model::config::{Block, Config, REG_OUTPUTS, STAGES};
-use kpbev_core::model::{for_each_layer, LayerKind};
-use kpbev_core::nn::conv::out_size;
-use kpbev_core::{Error, ModelFault};
+use kpbev_core::model::plan::{Input, Op as CoreOp, Plan as CorePlan, Slot, SLOTS};
+use kpbev_core::{Config, Error};
 
-/// An activation buffer (f32) of the plan.
+/// An activation buffer (f32) of the plan: the rendered grid of scale 0, or a core slot.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Buf {
     /// The rendered grid of scale 0.
     Grid0,
-    Stem(usize),
-    StageOut(usize),
-    T1,
-    T2,
-    X(usize),
-    Level(usize),
-    Up,
-    Tower(usize),
-    Cls,
-    Reg,
+    /// A slot of the core's plan.
+    Slot(Slot),
 }
 
-/// Every buffer, in a fixed order (the index of a buffer in [`Plan::sizes`]).
-pub const BUFFERS: [Buf; 20] = [
-    Buf::Grid0,
-    Buf::Stem(0),
-    Buf::Stem(1),
-    Buf::StageOut(0),
-    Buf::StageOut(1),
-    Buf::StageOut(2),
-    Buf::StageOut(3),
-    Buf::T1,
-    Buf::T2,
-    Buf::X(0),
-    Buf::X(1),
-    Buf::Level(0),
-    Buf::Level(1),
-    Buf::Level(2),
-    Buf::Level(3),
-    Buf::Up,
-    Buf::Tower(0),
-    Buf::Tower(1),
-    Buf::Cls,
-    Buf::Reg,
-];
+/// Number of buffers: the grid, then every slot.
+pub const BUFFERS: usize = 1 + SLOTS;
 
 impl Buf {
-    /// Index into [`BUFFERS`] (every `Buf` the plan uses is listed there).
+    /// Index of the buffer in [`Plan::sizes`]: the grid first, then the slots in `Slot::ALL` order.
     pub fn index(self) -> usize {
-        BUFFERS.iter().position(|b| *b == self).unwrap_or(0)
+        match self {
+            Buf::Grid0 => 0,
+            Buf::Slot(s) => 1 + s.index(),
+        }
     }
 }
 
@@ -62,10 +33,6 @@ impl Buf {
 pub struct At {
     pub buf: Buf,
     pub off: usize,
-}
-
-fn at(buf: Buf) -> At {
-    At { buf, off: 0 }
 }
 
 /// One layer's place in the packed stores.
@@ -81,8 +48,19 @@ pub struct LayerRef {
 /// One GPU operation.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Op {
-    /// `dst (+)= conv(src)`, then ReLU; `h`×`w` is the input size.
-    Conv { layer: LayerRef, src: At, dst: At, h: usize, w: usize, stride: usize, accumulate: bool, relu: bool },
+    /// `dst (+)= conv(src)`, then ReLU; `h`×`w` is the input size; `macs` its multiply-adds
+    /// (the core plan's count).
+    Conv {
+        layer: LayerRef,
+        src: At,
+        dst: At,
+        h: usize,
+        w: usize,
+        stride: usize,
+        accumulate: bool,
+        relu: bool,
+        macs: u64,
+    },
     /// `dst [c, 2h, 2w]` = nearest ×2 of `src [c, h, w]`.
     Upsample { src: At, dst: At, c: usize, h: usize, w: usize },
     /// `len` elements copied (the residual of a block after its first).
@@ -105,10 +83,7 @@ impl Op {
     /// Multiply-adds of a conv (0 for the others).
     pub fn macs(&self) -> u64 {
         match *self {
-            Op::Conv { layer, h, w, stride, .. } => {
-                let (oh, ow) = (out_size(h, layer.k, stride), out_size(w, layer.k, stride));
-                (oh * ow * layer.c_out * layer.c_in * layer.k * layer.k) as u64
-            }
+            Op::Conv { macs, .. } => macs,
             _ => 0,
         }
     }
@@ -125,8 +100,8 @@ pub struct GridSlot {
 #[derive(Clone, Debug)]
 pub struct Plan {
     pub ops: Vec<Op>,
-    /// Elements of each buffer of [`BUFFERS`] (at least 1, so every buffer can be bound).
-    pub sizes: [usize; BUFFERS.len()],
+    /// Elements of each buffer, by [`Buf::index`] (at least 1, so every buffer can be bound).
+    pub sizes: [usize; BUFFERS],
     /// Grid of scale i goes to `grids[i]`.
     pub grids: [Option<GridSlot>; 4],
     /// Classification map `[num_classes, Hh·Wh]` and regression map lengths.
@@ -134,187 +109,67 @@ pub struct Plan {
     pub reg_len: usize,
 }
 
-fn bad(what: &str) -> Error {
-    Error::InvalidModel { fault: ModelFault::BadShape, tensor: kpbev_core::Name::new(what) }
+fn bad(what: &'static str) -> Error {
+    Error::internal(what)
 }
 
-/// Hands out the CNN layers (stem onwards) in `for_each_layer` order.
-struct Layers {
-    list: Vec<LayerRef>,
-    next: usize,
+fn at(buf: Buf, off: usize) -> At {
+    At { buf, off }
 }
 
-impl Layers {
-    fn new(cfg: &Config) -> Result<Layers, Error> {
-        let (mut wo, mut bo) = (0usize, 0usize);
-        let mut list = Vec::new();
-        for_each_layer(cfg, &mut |l| {
-            let k = match l.kind {
-                LayerKind::ConvBn { k, .. } => Some(k),
-                LayerKind::ConvBias => Some(3),
-                _ => None,
-            };
-            if let Some(k) = k {
-                list.push(LayerRef { w_off: wo, b_off: bo, c_in: l.c_in, c_out: l.c_out, k });
-            }
-            wo += l.weight_len();
-            bo += l.bias_len();
-            Ok(())
-        })?;
-        Ok(Layers { list, next: 0 })
-    }
-
-    fn conv(&mut self, c_in: usize, c_out: usize, k: usize) -> Result<LayerRef, Error> {
-        let l = *self.list.get(self.next).ok_or_else(|| bad("gpu plan: fewer layers than the network"))?;
-        if (l.c_in, l.c_out, l.k) != (c_in, c_out, k) {
-            return Err(bad("gpu plan: layer widths differ from the layer order"));
-        }
-        self.next += 1;
-        Ok(l)
-    }
-}
-
-struct Builder {
-    ops: Vec<Op>,
-    sizes: [usize; BUFFERS.len()],
-}
-
-impl Builder {
-    fn need(&mut self, a: At, len: usize) {
-        if let Some(s) = self.sizes.get_mut(a.buf.index()) {
-            *s = (*s).max(a.off + len);
-        }
-    }
-
-    #[allow(clippy::too_many_arguments)]
-    fn conv(&mut self, layer: LayerRef, src: At, dst: At, h: usize, w: usize, stride: usize, acc: bool, relu: bool) {
-        let (oh, ow) = (out_size(h, layer.k, stride), out_size(w, layer.k, stride));
-        self.need(src, layer.c_in * h * w);
-        self.need(dst, layer.c_out * oh * ow);
-        self.ops.push(Op::Conv { layer, src, dst, h, w, stride, accumulate: acc, relu });
-    }
-}
-
-fn dims(cfg: &Config, scale: usize) -> (usize, usize) {
-    (cfg.grid.height(scale), cfg.grid.width(scale))
-}
-
-/// Plans the CNN of `cfg`.
+/// Plans the CNN of `cfg` for the GPU, from the core's plan.
 pub fn plan(cfg: &Config) -> Result<Plan, Error> {
-    let mut ls = Layers::new(cfg)?;
-    let mut b = Builder { ops: Vec::new(), sizes: [1; BUFFERS.len()] };
-    let rc = cfg.render_channels as usize;
-    let sc = cfg.stem_channels as usize;
+    let core = CorePlan::new(cfg)?;
+    let mut sizes = [1usize; BUFFERS];
+    let (h0, w0) = kpbev_core::model::plan::dims(cfg, 0);
+    let grid0 = cfg.render_channels as usize * h0 * w0;
+    sizes[Buf::Grid0.index()] = grid0.max(1);
+    for slot in Slot::ALL {
+        if let Some(n) = sizes.get_mut(Buf::Slot(slot).index()) {
+            *n = core.slot(slot).len.max(1);
+        }
+    }
     let mut grids = [None; 4];
-
-    // Stem.
-    let (h0, w0) = dims(cfg, 0);
-    b.need(at(Buf::Grid0), rc * h0 * w0);
-    let mut cur = at(Buf::Grid0);
-    for l in 0..cfg.stem_convs as usize {
-        let c_in = if l == 0 { rc } else { sc };
-        let layer = ls.conv(c_in, sc, 3)?;
-        let dst = at(Buf::Stem(l % 2));
-        b.conv(layer, cur, dst, h0, w0, 1, false, true);
-        cur = dst;
-    }
-
-    // Stages.
-    for s in 0..STAGES {
-        let (ih, iw) = dims(cfg, s);
-        let (oh, ow) = dims(cfg, s + 1);
-        let c_in0 = cfg.stage_in(s);
-        let c_out = cfg.stage_out(s);
-        let width = cfg.stage_widths.get(s).copied().unwrap_or(0) as usize;
-        let blocks = cfg.stage_blocks.get(s).copied().unwrap_or(0) as usize;
-        let out = at(Buf::StageOut(s));
-        let input = cur;
-        for blk in 0..blocks {
-            let last = blk + 1 == blocks;
-            let src = if blk == 0 { input } else { at(Buf::X((blk + 1) % 2)) };
-            let dst = if last { out } else { at(Buf::X(blk % 2)) };
-            let (c_in, h, w, stride) = if blk == 0 { (c_in0, ih, iw, 2) } else { (c_out, oh, ow, 1) };
-            if blk == 0 {
-                let ds = ls.conv(c_in, c_out, 1)?;
-                b.conv(ds, src, dst, h, w, 2, false, false);
-            } else {
-                b.need(dst, c_out * oh * ow);
-                b.ops.push(Op::Copy { src, dst, len: c_out * oh * ow });
+    grids[0] = Some(GridSlot { dst: at(Buf::Grid0, 0), len: grid0 });
+    let mut ops = Vec::with_capacity(core.ops().len());
+    for op in core.ops() {
+        match *op {
+            CoreOp::Conv(c) => {
+                let first = core.layers().get(c.layer).ok_or_else(|| bad("gpu plan: a conv without its layer"))?;
+                let src = match c.src {
+                    Input::Grid(0) => at(Buf::Grid0, 0),
+                    Input::Slot(s) => at(Buf::Slot(s), 0),
+                    Input::Grid(_) => return Err(bad("gpu plan: a conv reads a grid of scale > 0")),
+                };
+                let layer = LayerRef { w_off: first.w_off, b_off: first.b_off, c_in: c.c_in, c_out: c.c_out, k: c.k };
+                ops.push(Op::Conv {
+                    layer,
+                    src,
+                    dst: at(Buf::Slot(c.dst), 0),
+                    h: c.h,
+                    w: c.w,
+                    stride: c.stride,
+                    accumulate: c.accumulate,
+                    relu: c.relu,
+                    macs: op.macs(),
+                });
             }
-            match cfg.block {
-                Block::Basic => {
-                    let c1 = ls.conv(c_in, width, 3)?;
-                    b.conv(c1, src, at(Buf::T1), h, w, stride, false, true);
-                    let c2 = ls.conv(width, width, 3)?;
-                    b.conv(c2, at(Buf::T1), dst, oh, ow, 1, true, true);
-                }
-                Block::Bottleneck => {
-                    let c1 = ls.conv(c_in, width, 1)?;
-                    b.conv(c1, src, at(Buf::T1), h, w, 1, false, true);
-                    let c2 = ls.conv(width, width, 3)?;
-                    b.conv(c2, at(Buf::T1), at(Buf::T2), h, w, stride, false, true);
-                    let c3 = ls.conv(width, c_out, 1)?;
-                    b.conv(c3, at(Buf::T2), dst, oh, ow, 1, true, true);
-                }
+            CoreOp::Copy { src, dst, channels, cells } => {
+                ops.push(Op::Copy { src: at(Buf::Slot(src), 0), dst: at(Buf::Slot(dst), 0), len: channels * cells });
+            }
+            CoreOp::Concat { scale, dst, at: channel, channels, cells } => {
+                let slot = grids.get_mut(scale as usize).ok_or_else(|| bad("gpu plan: a grid past scale 3"))?;
+                *slot = Some(GridSlot { dst: at(Buf::Slot(dst), channel * cells), len: channels * cells });
+            }
+            CoreOp::Upsample { src, dst, channels, h, w } => {
+                ops.push(Op::Upsample { src: at(Buf::Slot(src), 0), dst: at(Buf::Slot(dst), 0), c: channels, h, w });
+            }
+            CoreOp::Extract { src, from, dst, to, len } => {
+                ops.push(Op::Copy { src: at(Buf::Slot(src), from), dst: at(Buf::Slot(dst), to), len });
             }
         }
-        if s + 1 < cfg.num_scales() {
-            let plane = oh * ow;
-            let dst = At { buf: Buf::StageOut(s), off: c_out * plane };
-            b.need(dst, rc * plane);
-            if let Some(g) = grids.get_mut(s + 1) {
-                *g = Some(GridSlot { dst, len: rc * plane });
-            }
-        }
-        cur = out;
     }
-
-    // FPN.
-    let f = cfg.fpn_channels as usize;
-    let hs = cfg.head_stage();
-    let top = STAGES - 1;
-    let (th, tw) = dims(cfg, top + 1);
-    let lat = ls.conv(cfg.stage_out(top), f, 1)?;
-    b.conv(lat, at(Buf::StageOut(top)), at(Buf::Level(top)), th, tw, 1, false, false);
-    for j in (hs..top).rev() {
-        let (ah, aw) = dims(cfg, j + 2);
-        let (oh, ow) = dims(cfg, j + 1);
-        b.need(at(Buf::Up), f * 4 * ah * aw);
-        b.ops.push(Op::Upsample { src: at(Buf::Level(j + 1)), dst: at(Buf::Up), c: f, h: ah, w: aw });
-        let up = ls.conv(f, f, 3)?;
-        b.conv(up, at(Buf::Up), at(Buf::Level(j)), oh, ow, 1, false, true);
-        let lat = ls.conv(cfg.stage_out(j), f, 1)?;
-        b.conv(lat, at(Buf::StageOut(j)), at(Buf::Level(j)), oh, ow, 1, true, false);
-    }
-
-    // Heads.
-    let (hh, hw) = dims(cfg, cfg.head_stride_log2 as usize);
-    let plane = hh * hw;
-    let hc = cfg.head_channels as usize;
-    let x = at(Buf::Level(hs));
-    for (g, grp) in cfg.groups().iter().enumerate() {
-        let mut src = x;
-        let mut c_in = f;
-        for t in 0..cfg.head_convs as usize {
-            let layer = ls.conv(c_in, hc, 3)?;
-            let dst = at(Buf::Tower(t % 2));
-            b.conv(layer, src, dst, hh, hw, 1, false, true);
-            src = dst;
-            c_in = hc;
-        }
-        let n = grp.num_classes as usize;
-        let cls = ls.conv(c_in, n, 3)?;
-        b.conv(cls, src, At { buf: Buf::Cls, off: grp.first_class as usize * plane }, hh, hw, 1, false, false);
-        let reg = ls.conv(c_in, REG_OUTPUTS, 3)?;
-        b.conv(reg, src, At { buf: Buf::Reg, off: g * REG_OUTPUTS * plane }, hh, hw, 1, false, false);
-    }
-    if ls.next != ls.list.len() {
-        return Err(bad("gpu plan: more layers than the network"));
-    }
-    let cls_len = cfg.num_classes as usize * plane;
-    let reg_len = cfg.groups().len() * REG_OUTPUTS * plane;
-    b.need(at(Buf::Cls), cls_len);
-    b.need(at(Buf::Reg), reg_len);
-    grids[0] = Some(GridSlot { dst: at(Buf::Grid0), len: rc * h0 * w0 });
-    Ok(Plan { ops: b.ops, sizes: b.sizes, grids, cls_len, reg_len })
+    let cls_len = core.slot(Slot::Cls).len;
+    let reg_len = core.slot(Slot::Reg).len;
+    Ok(Plan { ops, sizes, grids, cls_len, reg_len })
 }

@@ -201,10 +201,11 @@ impl PyDetector {
     ///
     /// Forgets every stored sweep (the weights and capacities stay); the next ``detect`` sees
     /// an empty frame, and ``stats()`` reads 0.
-    fn reset(&self) {
+    fn reset(&self) -> PyResult<()> {
         let mut g = self.lock();
-        g.owned.with_det_mut(|d| d.reset());
+        g.owned.with_det_mut(|d| d.reset()).map_err(core_err)?;
         g.held.iter_mut().for_each(VecDeque::clear);
+        Ok(())
     }
 
     /// stats() -> dict

@@ -87,7 +87,7 @@ fn astyx_frames(a: &Args, root: &Path, ctx: &Ctx) -> Result<()> {
     let mut out = ctx.out();
     for &id in &ids {
         let pts = astyx::read_points(root, id)?;
-        det.reset();
+        det.reset()?;
         det.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, &pts).with_context(|| format!("frame {id:06}"))?;
         let n = det.detect(0, &Pose::IDENTITY, &mut found).with_context(|| format!("frame {id:06}"))?;
         let token = kpbev::results::astyx_token(id);

@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::{Subcommand, ValueEnum};
 use kpbev::model_file::{config_json, new_random_model, preset_config, Dtype};
+use kpbev_core::model::plan::{Op, Plan, Slot};
 use kpbev_core::{arena_bytes, Capacities, Detector, GridKind, Preset, Size};
 
 use super::{read, write, Ctx};
@@ -65,6 +66,9 @@ struct InfoArgs {
     sweeps: u32,
     #[arg(long, default_value_t = 200)]
     points: u32,
+    /// Also print the network's plan: every CNN op, and each activation slot's size.
+    #[arg(long)]
+    slots: bool,
 }
 
 pub fn run(a: Args, ctx: &Ctx) -> Result<()> {
@@ -98,7 +102,7 @@ fn new(a: NewArgs, ctx: &Ctx) -> Result<()> {
 }
 
 fn info(a: InfoArgs, ctx: &Ctx) -> Result<()> {
-    let InfoArgs { file, sensors, sweeps, points } = a;
+    let InfoArgs { file, sensors, sweeps, points, slots } = a;
     let bytes = read(&file)?;
     let caps = Capacities {
         max_sensors: sensors,
@@ -108,16 +112,10 @@ fn info(a: InfoArgs, ctx: &Ctx) -> Result<()> {
     };
     let need = arena_bytes(&bytes, &caps).with_context(|| file.display().to_string())?;
     let st = kpbev_core::model::safetensors::SafeTensors::parse(&bytes).with_context(|| file.display().to_string())?;
-    let cfg_text = match st.metadata("kpbev.config").and_then(|d| d.root()) {
-        Some(_) => {
-            let mut arena = vec![0u8; need];
-            let det = Detector::new(&bytes, &caps, &mut arena).with_context(|| file.display().to_string())?;
-            config_json(det.config())
-        }
-        None => String::new(),
-    };
+    let mut arena = vec![0u8; need];
+    let det = Detector::new(&bytes, &caps, &mut arena).with_context(|| file.display().to_string())?;
     let mut out = ctx.out();
-    writeln!(out, "config: {cfg_text}")?;
+    writeln!(out, "config: {}", config_json(det.config()))?;
     writeln!(out, "tensors: {}", st.len())?;
     for i in 0..st.len() {
         if let Some((k, t)) = st.tensor_at(i) {
@@ -127,5 +125,48 @@ fn info(a: InfoArgs, ctx: &Ctx) -> Result<()> {
         }
     }
     writeln!(out, "arena bytes for {sensors} sensors x {sweeps} sweeps x {points} points, 500 detections: {need}")?;
+    if slots {
+        write_plan(&mut out, det.plan())?;
+    }
+    Ok(())
+}
+
+/// The plan's CNN ops, one a line, and the slots with their largest extents.
+fn write_plan(out: &mut impl Write, plan: &Plan) -> Result<()> {
+    writeln!(out, "cnn ops: {} ({:.1} GMAC a frame, every cell computed)", plan.ops().len(), plan.macs() as f64 / 1e9)?;
+    for (i, op) in plan.ops().iter().enumerate() {
+        let what = match op {
+            Op::Conv(c) => {
+                let names: Vec<String> = plan
+                    .layers()
+                    .iter()
+                    .skip(c.layer)
+                    .take(c.layers)
+                    .map(|l| l.prefix().as_str().to_string())
+                    .collect();
+                format!(
+                    "{:?} -> {:?}: {} {}->{} at {}x{}{}{}",
+                    c.src,
+                    c.dst,
+                    names.join(" + "),
+                    c.c_in,
+                    c.c_out,
+                    c.h,
+                    c.w,
+                    if c.accumulate { ", added" } else { "" },
+                    if c.relu { ", relu" } else { "" }
+                )
+            }
+            other => format!("{other:?}"),
+        };
+        writeln!(out, "  {i:>3} {:<10} {what}", op.kind())?;
+    }
+    writeln!(out, "slots (f32 values, mask cells, background channels):")?;
+    for slot in Slot::ALL {
+        let s = plan.slot(slot);
+        if s.len > 0 {
+            writeln!(out, "  {:<12} {:>10} {:>8} {:>5}", format!("{slot:?}"), s.len, s.cells, s.channels)?;
+        }
+    }
     Ok(())
 }

@@ -5,6 +5,7 @@
 use crate::error::{Error, ModelFault};
 use crate::model::config::{Config, FORMAT_VERSION};
 use crate::model::json::JsonDoc;
+use crate::model::plan::Plan;
 use crate::model::safetensors::SafeTensors;
 use crate::model::weights::{check, pack, weight_sizes, WeightDtype, WeightSizes};
 use crate::num::Elem;
@@ -33,7 +34,7 @@ impl<'m> ModelFile<'m> {
         let root = doc.root().ok_or(Error::model(ModelFault::BadConfig, "kpbev.config"))?;
         let cfg = Config::from_json(&root)?;
         cfg.validate()?;
-        let dtype = check(&cfg, &st)?;
+        let dtype = check(&Plan::new(&cfg)?, &st)?;
         Ok(ModelFile { st, cfg, dtype })
     }
 
@@ -49,13 +50,13 @@ impl<'m> ModelFile<'m> {
 
     /// Sizes of the packed stores [`ModelFile::pack`] fills.
     pub fn weight_sizes(&self) -> Result<WeightSizes, Error> {
-        weight_sizes(&self.cfg)
+        weight_sizes(&Plan::new(&self.cfg)?)
     }
 
     /// Folds BatchNorm and packs every layer, in execution order, into `w` (weights, type `T`)
     /// and `b` (biases and kernel points), each at least [`ModelFile::weight_sizes`] long.
     pub fn pack<T: Elem>(&self, w: &mut [T], b: &mut [f32]) -> Result<(), Error> {
-        pack(&self.cfg, &self.st, w, b)
+        pack(&self.cfg, &Plan::new(&self.cfg)?, &self.st, w, b)
     }
 }
 

@@ -4,9 +4,11 @@ pub mod config;
 pub(crate) mod config_json;
 pub mod file;
 pub mod json;
+pub mod plan;
 pub mod safetensors;
 pub mod weights;
 
 pub use config_json::write_json;
 pub use file::ModelFile;
-pub use weights::{for_each_layer, for_each_tensor, Layer, LayerKind, WeightDtype, WeightSizes};
+pub use plan::Plan;
+pub use weights::{for_each_tensor, Layer, LayerKind, WeightDtype, WeightSizes};

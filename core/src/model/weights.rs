@@ -1,179 +1,26 @@
-//! The layers a config implies, in execution order; checking a model file's tensors against
-//! them; folding BatchNorm and packing the weights into the arena.
+//! A model file's tensors checked against the plan's layers; BatchNorm folded and the weights
+//! packed into the arena at the places the plan gives; the packed weights read back by layer.
 //!
-//! One enumeration ([`for_each_layer`]) is the single source of truth: the checks, the
-//! packing, the forward pass (which consumes the packed weights in the same order), the
-//! tensor list of `docs/model-format.md` and the host-side writers all follow it.
+//! The layers themselves (names, shapes, order, offsets) come from [`Plan`], the one
+//! description of the network: the checks, the packing, the executors and the host-side
+//! writers all read it.
 
 use crate::error::{Error, ModelFault, Name};
-use crate::model::config::{Block, Config, Renderer, REG_OUTPUTS, STAGES};
+use crate::model::config::Config;
+use crate::model::plan::{ConvOp, Part, Plan};
+pub use crate::model::plan::{Layer, LayerKind};
 use crate::model::safetensors::{Dtype, SafeTensors, TensorInfo};
 use crate::num::Elem;
-
-/// What a layer is.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum LayerKind {
-    /// `k`×`k` conv (no bias) → BatchNorm, folded; stride 1 or 2, padding `k/2`.
-    ConvBn { k: usize, stride: usize },
-    /// 3×3 conv with a bias and no BatchNorm (the classification and regression outputs).
-    ConvBias,
-    /// Linear (no bias) → BatchNorm, folded.
-    LinearBn,
-    /// Rigid KPConv with `kernel_points` points (no bias) → BatchNorm, folded.
-    KpConvBn { kernel_points: usize },
-}
-
-/// One layer: the tensor-name prefix, kind and widths.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Layer {
-    pub prefix: Name,
-    pub kind: LayerKind,
-    pub c_in: usize,
-    pub c_out: usize,
-}
-
-impl Layer {
-    /// Elements this layer takes in the packed weight store (type `T`).
-    pub fn weight_len(&self) -> usize {
-        match self.kind {
-            LayerKind::ConvBn { k, .. } => self.c_out * self.c_in * k * k,
-            LayerKind::ConvBias => self.c_out * self.c_in * 9,
-            LayerKind::LinearBn => self.c_out * self.c_in,
-            LayerKind::KpConvBn { kernel_points } => kernel_points * self.c_in * self.c_out,
-        }
-    }
-    /// Elements this layer takes in the f32 store: the (folded) bias, then kernel points.
-    pub fn bias_len(&self) -> usize {
-        match self.kind {
-            LayerKind::KpConvBn { kernel_points } => self.c_out + 2 * kernel_points,
-            _ => self.c_out,
-        }
-    }
-}
-
-fn name2(prefix: &str, a: usize) -> Name {
-    let mut n = Name::new(prefix);
-    n.push(".");
-    n.push_u32(a as u32);
-    n
-}
-
-fn name_idx(base: &Name, idx: usize, suffix: &str) -> Name {
-    let mut n = *base;
-    n.push(".");
-    n.push_u32(idx as u32);
-    n.push(suffix);
-    n
-}
-
-/// Calls `f` on every layer of `cfg`, in execution order.
-pub fn for_each_layer(cfg: &Config, f: &mut dyn FnMut(&Layer) -> Result<(), Error>) -> Result<(), Error> {
-    let k = cfg.kernel_points as usize;
-    let rc = cfg.render_channels as usize;
-    let mut emit = |prefix: Name, kind: LayerKind, c_in: usize, c_out: usize| f(&Layer { prefix, kind, c_in, c_out });
-    if let Some(p) = cfg.preprocess {
-        let mut c_in = crate::model::config::RAW_FEATURES;
-        for l in 0..p.layers as usize {
-            emit(name2("preprocess", l), LayerKind::KpConvBn { kernel_points: k }, c_in, p.channels as usize)?;
-            c_in = p.channels as usize;
-        }
-    }
-    let cp = cfg.point_channels();
-    for i in 0..cfg.num_scales() {
-        let base = name2("render", i);
-        match cfg.renderer {
-            Renderer::PointPillars => {
-                let mut n = base;
-                n.push(".linear");
-                emit(n, LayerKind::LinearBn, cp + 4, rc)?
-            }
-            Renderer::Kpbev => {
-                let mut a = base;
-                a.push(".linear1");
-                emit(a, LayerKind::LinearBn, cp + 7, rc)?;
-                let mut b = base;
-                b.push(".kpconv");
-                emit(b, LayerKind::KpConvBn { kernel_points: k }, rc, rc)?;
-                let mut c = base;
-                c.push(".linear2");
-                emit(c, LayerKind::LinearBn, rc, rc)?;
-            }
-        }
-    }
-    let stem = Name::new("backbone.stem");
-    let mut c_in = rc;
-    for l in 0..cfg.stem_convs as usize {
-        emit(name_idx(&stem, l, ""), LayerKind::ConvBn { k: 3, stride: 1 }, c_in, cfg.stem_channels as usize)?;
-        c_in = cfg.stem_channels as usize;
-    }
-    for s in 0..STAGES {
-        let mut c_in = cfg.stage_in(s);
-        let w = cfg.stage_widths.get(s).copied().unwrap_or(0) as usize;
-        let out = cfg.stage_out(s);
-        let blocks = cfg.stage_blocks.get(s).copied().unwrap_or(0) as usize;
-        let stage = name2("backbone.stages", s);
-        for b in 0..blocks {
-            let mut blk = stage;
-            blk.push(".blocks.");
-            blk.push_u32(b as u32);
-            let stride = if b == 0 { 2 } else { 1 };
-            let unit = |suffix: &str| {
-                let mut n = blk;
-                n.push(suffix);
-                n
-            };
-            if b == 0 {
-                emit(unit(".downsample"), LayerKind::ConvBn { k: 1, stride: 2 }, c_in, out)?;
-            }
-            match cfg.block {
-                Block::Basic => {
-                    emit(unit(".conv1"), LayerKind::ConvBn { k: 3, stride }, c_in, w)?;
-                    emit(unit(".conv2"), LayerKind::ConvBn { k: 3, stride: 1 }, w, w)?;
-                }
-                Block::Bottleneck => {
-                    emit(unit(".conv1"), LayerKind::ConvBn { k: 1, stride: 1 }, c_in, w)?;
-                    emit(unit(".conv2"), LayerKind::ConvBn { k: 3, stride }, w, w)?;
-                    emit(unit(".conv3"), LayerKind::ConvBn { k: 1, stride: 1 }, w, out)?;
-                }
-            }
-            c_in = out;
-        }
-    }
-    let fc = cfg.fpn_channels as usize;
-    let h = cfg.head_stage();
-    emit(name2("fpn.lateral", STAGES - 1), LayerKind::ConvBn { k: 1, stride: 1 }, cfg.stage_out(STAGES - 1), fc)?;
-    for j in (h..STAGES - 1).rev() {
-        emit(name2("fpn.up", j), LayerKind::ConvBn { k: 3, stride: 1 }, fc, fc)?;
-        emit(name2("fpn.lateral", j), LayerKind::ConvBn { k: 1, stride: 1 }, cfg.stage_out(j), fc)?;
-    }
-    let hc = cfg.head_channels as usize;
-    for (g, grp) in cfg.groups().iter().enumerate() {
-        let head = name2("heads", g);
-        let mut c_in = fc;
-        for t in 0..cfg.head_convs as usize {
-            let mut n = head;
-            n.push(".tower");
-            emit(name_idx(&n, t, ""), LayerKind::ConvBn { k: 3, stride: 1 }, c_in, hc)?;
-            c_in = hc;
-        }
-        let mut cls = head;
-        cls.push(".cls");
-        emit(cls, LayerKind::ConvBias, c_in, grp.num_classes as usize)?;
-        let mut reg = head;
-        reg.push(".reg");
-        emit(reg, LayerKind::ConvBias, c_in, REG_OUTPUTS)?;
-    }
-    Ok(())
-}
 
 /// A callback over `(tensor name, shape)`.
 pub type TensorVisitor<'f> = dyn FnMut(&Name, &[usize]) -> Result<(), Error> + 'f;
 
 /// Calls `f(name, shape)` for every tensor the model file must hold, in layer order.
-pub fn for_each_tensor(cfg: &Config, f: &mut TensorVisitor<'_>) -> Result<(), Error> {
-    for_each_layer(cfg, &mut |layer| {
+pub fn for_each_tensor(plan: &Plan, f: &mut TensorVisitor<'_>) -> Result<(), Error> {
+    for layer in plan.layers() {
+        let prefix = layer.prefix();
         let t = |suffix: &str| {
-            let mut n = layer.prefix;
+            let mut n = prefix;
             n.push(suffix);
             n
         };
@@ -195,8 +42,8 @@ pub fn for_each_tensor(cfg: &Config, f: &mut TensorVisitor<'_>) -> Result<(), Er
                 f(&t(s), &[co])?;
             }
         }
-        Ok(())
-    })
+    }
+    Ok(())
 }
 
 /// Totals of a config's packed weights.
@@ -210,15 +57,10 @@ pub struct WeightSizes {
     pub tensors: usize,
 }
 
-/// Sizes of the packed stores, with checked arithmetic.
-pub fn weight_sizes(cfg: &Config) -> Result<WeightSizes, Error> {
-    let mut s = WeightSizes::default();
-    for_each_layer(cfg, &mut |l| {
-        s.weights = s.weights.checked_add(l.weight_len()).ok_or_else(Error::overflow)?;
-        s.biases = s.biases.checked_add(l.bias_len()).ok_or_else(Error::overflow)?;
-        Ok(())
-    })?;
-    for_each_tensor(cfg, &mut |_, _| {
+/// Sizes of the packed stores of `plan`.
+pub fn weight_sizes(plan: &Plan) -> Result<WeightSizes, Error> {
+    let mut s = WeightSizes { weights: plan.weight_len(), biases: plan.bias_len(), tensors: 0 };
+    for_each_tensor(plan, &mut |_, _| {
         s.tensors += 1;
         Ok(())
     })?;
@@ -234,10 +76,10 @@ pub enum WeightDtype {
 
 /// Checks every tensor of `st` against `cfg` (presence, shape, finiteness, no extras) and
 /// returns the weight precision. Touches no arena; `arena_bytes` and `Detector::new` both run it.
-pub fn check(cfg: &Config, st: &SafeTensors<'_>) -> Result<WeightDtype, Error> {
+pub fn check(plan: &Plan, st: &SafeTensors<'_>) -> Result<WeightDtype, Error> {
     let mut dtype: Option<Dtype> = None;
     let mut count = 0usize;
-    for_each_tensor(cfg, &mut |name, shape| {
+    for_each_tensor(plan, &mut |name, shape| {
         count += 1;
         let t = st.tensor(name.as_str())?;
         if t.shape() != shape {
@@ -268,7 +110,7 @@ pub fn check(cfg: &Config, st: &SafeTensors<'_>) -> Result<WeightDtype, Error> {
         for i in 0..st.len() {
             let Some((key, _)) = st.tensor_at(i) else { continue };
             let mut found = false;
-            for_each_tensor(cfg, &mut |name, _| {
+            for_each_tensor(plan, &mut |name, _| {
                 found |= key.str_eq(name.as_str());
                 Ok(())
             })?;
@@ -288,26 +130,23 @@ pub fn check(cfg: &Config, st: &SafeTensors<'_>) -> Result<WeightDtype, Error> {
 }
 
 fn tensor_of<'m>(st: &SafeTensors<'m>, layer: &Layer, suffix: &str) -> Result<TensorInfo<'m>, Error> {
-    let mut n = layer.prefix;
+    let mut n = layer.prefix();
     n.push(suffix);
     st.tensor(n.as_str())
 }
 
 /// Folds BatchNorm and writes every layer's weights into `w` and biases / kernel points into
-/// `b`, in execution order. Expects `check` to have passed; still never panics.
-pub fn pack<T: Elem>(cfg: &Config, st: &SafeTensors<'_>, w: &mut [T], b: &mut [f32]) -> Result<(), Error> {
-    let mut wo = 0usize;
-    let mut bo = 0usize;
+/// `b`, at the plan's offsets. Expects `check` to have passed; still never panics. `w` or `b`
+/// shorter than the plan's stores is `Internal` (the arena is carved from the same plan).
+pub fn pack<T: Elem>(cfg: &Config, plan: &Plan, st: &SafeTensors<'_>, w: &mut [T], b: &mut [f32]) -> Result<(), Error> {
     let eps = cfg.bn_eps;
-    for_each_layer(cfg, &mut |layer| {
+    for layer in plan.layers() {
         let weight = tensor_of(st, layer, ".weight")?;
-        let wl = layer.weight_len();
-        let bl = layer.bias_len();
+        let (wo, bo) = (layer.w_off, layer.b_off);
+        let (wl, bl) = (layer.weight_len(), layer.bias_len());
         let (Some(wdst), Some(bdst)) = (w.get_mut(wo..wo + wl), b.get_mut(bo..bo + bl)) else {
-            return Err(Error::model(ModelFault::BadShape, layer.prefix.as_str()));
+            return Err(Error::internal("pack: weight stores shorter than the plan"));
         };
-        wo += wl;
-        bo += bl;
         let co = layer.c_out;
         if layer.kind == LayerKind::ConvBias {
             let bias = tensor_of(st, layer, ".bias")?;
@@ -317,7 +156,7 @@ pub fn pack<T: Elem>(cfg: &Config, st: &SafeTensors<'_>, w: &mut [T], b: &mut [f
             for (i, d) in bdst.iter_mut().enumerate() {
                 *d = bias.get_f32(i).unwrap_or(0.0);
             }
-            return Ok(());
+            continue;
         }
         let g = tensor_of(st, layer, ".bn.weight")?;
         let beta = tensor_of(st, layer, ".bn.bias")?;
@@ -351,17 +190,12 @@ pub fn pack<T: Elem>(cfg: &Config, st: &SafeTensors<'_>, w: &mut [T], b: &mut [f
                 }
             }
         }
-        Ok(())
-    })
+    }
+    Ok(())
 }
 
-/// Reads the packed weights back in execution order (the forward pass's side of [`pack`]).
-pub struct WeightCursor<'w, T> {
-    w: &'w [T],
-    b: &'w [f32],
-}
-
-/// One layer's packed weights.
+/// One layer's packed weights (several consecutive layers read as one: a head's fused
+/// classification + regression conv).
 #[derive(Clone, Copy)]
 pub struct Packed<'w, T> {
     pub w: &'w [T],
@@ -371,35 +205,136 @@ pub struct Packed<'w, T> {
     pub c_out: usize,
 }
 
-impl<'w, T: Elem> WeightCursor<'w, T> {
+/// The packed stores of a plan, read by layer.
+#[derive(Clone, Copy)]
+pub struct Weights<'w, T> {
+    w: &'w [T],
+    b: &'w [f32],
+}
+
+impl<'w, T: Elem> Weights<'w, T> {
+    /// The stores [`pack`] filled.
     pub fn new(w: &'w [T], b: &'w [f32]) -> Self {
-        WeightCursor { w, b }
+        Weights { w, b }
     }
 
-    /// Takes the next layer, which must have `c_in` → `c_out` and `wlen` weights and `kp` kernel points.
-    pub fn take(&mut self, c_in: usize, c_out: usize, wlen: usize, kp: usize) -> Result<Packed<'w, T>, Error> {
-        let bad = || Error::model(ModelFault::BadShape, "packed weights (internal layout)");
-        if self.w.len() < wlen || self.b.len() < c_out + 2 * kp {
-            return Err(bad());
+    /// The weights of `layers` (consecutive in the stores), as one layer of their summed output
+    /// channels. `Internal` if the stores are shorter than the plan says.
+    fn span(&self, layers: &[Layer]) -> Result<Packed<'w, T>, Error> {
+        let (Some(first), Some(last)) = (layers.first(), layers.last()) else {
+            return Err(Error::internal("weights: an op without layers"));
+        };
+        let c_out = layers.iter().map(|l| l.c_out).sum();
+        let kp = 2 * first.kernel_points();
+        let w = self.w.get(first.w_off..last.w_off + last.weight_len());
+        let bias = self.b.get(first.b_off..first.b_off + c_out);
+        let points = self.b.get(first.b_off + first.c_out..first.b_off + first.c_out + kp);
+        match (w, bias, points) {
+            (Some(w), Some(bias), Some(kernel_points)) => {
+                Ok(Packed { w, bias, kernel_points, c_in: first.c_in, c_out })
+            }
+            _ => Err(Error::internal("weights: stores shorter than the plan")),
         }
-        let (w, rest) = self.w.split_at(wlen);
-        self.w = rest;
-        let (bias, rest) = self.b.split_at(c_out);
-        let (kernel_points, rest) = rest.split_at(2 * kp);
-        self.b = rest;
-        Ok(Packed { w, bias, kernel_points, c_in, c_out })
     }
 
-    /// Next conv (k×k) layer.
-    pub fn conv(&mut self, c_in: usize, c_out: usize, k: usize) -> Result<Packed<'w, T>, Error> {
-        self.take(c_in, c_out, c_out * c_in * k * k, 0)
+    /// The weights of a conv op of `plan`. The layers must be convs of the op's window, stride
+    /// and input width whose output widths sum to the op's (else `Internal`: the op and the
+    /// layer list disagree).
+    pub fn conv(&self, plan: &Plan, op: &ConvOp) -> Result<Packed<'w, T>, Error> {
+        let layers = plan.layers().get(op.layer..op.layer + op.layers).unwrap_or(&[]);
+        let fits = |l: &Layer| {
+            let stride = match l.kind {
+                LayerKind::ConvBn { stride, .. } => stride,
+                LayerKind::ConvBias => 1,
+                _ => 0,
+            };
+            l.window() == op.k && stride == op.stride && l.c_in == op.c_in
+        };
+        let summed: usize = layers.iter().map(|l| l.c_out).sum();
+        if layers.len() != op.layers || !layers.iter().all(fits) || summed != op.c_out {
+            return Err(Error::internal("weights: a conv op and its layers disagree"));
+        }
+        self.span(layers)
     }
-    /// Next linear layer.
-    pub fn linear(&mut self, c_in: usize, c_out: usize) -> Result<Packed<'w, T>, Error> {
-        self.take(c_in, c_out, c_out * c_in, 0)
+}
+
+/// Hands out the point stages' layers (preprocessing, renderers) in the plan's order, each
+/// checked against what the stage asks for: its part (hence its tensor names) and widths.
+pub struct WeightCursor<'p, 'w, T> {
+    weights: Weights<'w, T>,
+    layers: &'p [Layer],
+}
+
+impl<'p, 'w, T: Elem> WeightCursor<'p, 'w, T> {
+    /// The point layers of `plan` over its packed stores.
+    pub fn new(plan: &'p Plan, weights: Weights<'w, T>) -> Self {
+        WeightCursor { weights, layers: plan.point_layers() }
     }
-    /// Next KPConv layer.
-    pub fn kpconv(&mut self, c_in: usize, c_out: usize, k: usize) -> Result<Packed<'w, T>, Error> {
-        self.take(c_in, c_out, k * c_in * c_out, k)
+
+    /// The next layer, which must be `part` with `c_in` → `c_out` (else `Internal`: a stage
+    /// asked for a layer the plan has elsewhere, e.g. two layers of equal size swapped).
+    pub fn take(&mut self, part: Part, c_in: usize, c_out: usize) -> Result<Packed<'w, T>, Error> {
+        let Some((next, rest)) = self.layers.split_first() else {
+            return Err(Error::internal("weights: a stage asked for more layers than the plan has"));
+        };
+        if next.part != part || next.c_in != c_in || next.c_out != c_out {
+            return Err(Error::internal("weights: a stage asked for a layer the plan has elsewhere"));
+        }
+        self.layers = rest;
+        self.weights.span(core::slice::from_ref(next))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use super::*;
+    use crate::model::config::{GridKind, Preset, Size};
+    use crate::model::plan::Op;
+    use std::vec;
+
+    fn kpbev_ss() -> (Config, Plan) {
+        let cfg = Config::preset(Preset::KpbevSs, GridKind::Astyx, Size::Compact);
+        let plan = Plan::new(&cfg).unwrap();
+        (cfg, plan)
+    }
+
+    #[test]
+    fn the_cursor_hands_out_the_layers_a_stage_asks_for() {
+        let (cfg, plan) = kpbev_ss();
+        let (w, b) = (vec![0f32; plan.weight_len()], vec![0f32; plan.bias_len()]);
+        let mut wc = WeightCursor::new(&plan, Weights::new(&w, &b));
+        let (cp, rc) = (cfg.point_channels(), cfg.render_channels as usize);
+        let l1 = wc.take(Part::KpbevLinear1 { scale: 0 }, cp + 7, rc).unwrap();
+        assert_eq!((l1.w.len(), l1.bias.len(), l1.kernel_points.len()), ((cp + 7) * rc, rc, 0));
+        let kp = wc.take(Part::KpbevKpConv { scale: 0 }, rc, rc).unwrap();
+        let k = cfg.kernel_points as usize;
+        assert_eq!((kp.w.len(), kp.kernel_points.len()), (k * rc * rc, 2 * k));
+    }
+
+    /// A stage that takes the wrong layer (here: the KPConv before the first linear layer) is
+    /// stopped, in debug by the invariant's `debug_assert!`, in release by `Internal`.
+    #[test]
+    #[cfg_attr(debug_assertions, should_panic(expected = "internal invariant"))]
+    fn a_stage_asking_for_another_layer_is_an_internal_error() {
+        let (cfg, plan) = kpbev_ss();
+        let (w, b) = (vec![0f32; plan.weight_len()], vec![0f32; plan.bias_len()]);
+        let mut wc = WeightCursor::new(&plan, Weights::new(&w, &b));
+        let rc = cfg.render_channels as usize;
+        let got = wc.take(Part::KpbevKpConv { scale: 0 }, rc, rc);
+        assert!(matches!(got, Err(Error::Internal { .. })));
+    }
+
+    /// A conv op pointing at a layer of another shape is refused the same way.
+    #[test]
+    #[cfg_attr(debug_assertions, should_panic(expected = "internal invariant"))]
+    fn a_conv_op_on_the_wrong_layer_is_an_internal_error() {
+        let (_, plan) = kpbev_ss();
+        let (w, b) = (vec![0f32; plan.weight_len()], vec![0f32; plan.bias_len()]);
+        let weights = Weights::new(&w, &b);
+        let Some(Op::Conv(mut c)) = plan.ops().first().copied() else { panic!("the stem conv comes first") };
+        assert!(weights.conv(&plan, &c).is_ok());
+        c.layer += 1; // the downsample 1×1 of stage 0, not a 3×3 of these widths
+        assert!(matches!(weights.conv(&plan, &c), Err(Error::Internal { .. })));
     }
 }

@@ -5,6 +5,7 @@
 use crate::error::{prefix, Error};
 use crate::grid::neighbors::RadiusIndex;
 use crate::model::config::{Preprocess, RAW_FEATURES};
+use crate::model::plan::Part;
 use crate::model::weights::WeightCursor;
 use crate::num::Elem;
 use crate::par::split_rows;
@@ -26,13 +27,12 @@ pub struct PreBuffers<'b, T> {
 #[allow(clippy::too_many_arguments)]
 pub fn preprocess<T: Elem>(
     p: &Preprocess,
-    kernel_points: usize,
     index: &RadiusIndex<'_>,
     pos: &[f32],
     n: usize,
     feat: &mut [T],
     stride: usize,
-    weights: &mut WeightCursor<'_, T>,
+    weights: &mut WeightCursor<'_, '_, T>,
     buf: PreBuffers<'_, T>,
     second: Option<Second<'_, T>>,
 ) -> Result<u32, Error> {
@@ -45,7 +45,7 @@ pub fn preprocess<T: Elem>(
     let mut truncated = 0u32;
     let mut c_in = RAW_FEATURES;
     for l in 0..p.layers as usize {
-        let layer = weights.kpconv(c_in, c, kernel_points)?;
+        let layer = weights.take(Part::Preprocess { layer: l as u8 }, c_in, c)?;
         let (src, dst): (Rows<'_, T>, &mut [T]) = if l == 0 {
             (Rows { data: feat, stride, offset: 0, channels: RAW_FEATURES }, &mut *ping)
         } else if l % 2 == 1 {
