@@ -8,7 +8,7 @@ use half::f16;
 pub use crate::arena::Capacities;
 use crate::arena::{align_offset, carve_cnn, carve_persistent, carve_points, Carver, Sizes};
 use crate::backbone::Backbone;
-use crate::error::{Capacity, Error, InputFault};
+use crate::error::{prefix_mut, Capacity, Error, InputFault};
 use crate::frame::aggregate::aggregate;
 use crate::frame::pose::Pose;
 pub use crate::frame::sweeps::RadarPoint;
@@ -343,7 +343,7 @@ impl<'a> Detector<'a> {
                     centroid: &mut *pp.anchor_centroid,
                     len: 0,
                 };
-                let pa = pp.point_anchor.get_mut(..n).unwrap_or(&mut []);
+                let pa = prefix_mut(pp.point_anchor, n, "detect: more points than the arena holds");
                 build_anchors(&cfg.grid, i, pos, n, &mut table, &mut anchors, pa);
                 if let Some(s) = stats.anchors.get_mut(i) {
                     *s = anchors.len as u32;

@@ -12,7 +12,7 @@
 
 use core::ops::Range;
 
-use crate::error::{Error, Name};
+use crate::error::{prefix, Error, Name};
 use crate::model::config::{Block, Config, Renderer, RAW_FEATURES, REG_OUTPUTS, STAGES};
 
 /// Most layers a plan holds: the largest preset (paper-size kppillarsbev-ms on nuScenes) has
@@ -442,17 +442,17 @@ impl Plan {
 
     /// Every weighted layer, in execution order (the order of the packed stores).
     pub fn layers(&self) -> &[Layer] {
-        self.layers.get(..self.n_layers).unwrap_or(&[])
+        prefix(&self.layers, self.n_layers, "plan: more layers than its capacity")
     }
 
     /// The layers of the point stages (preprocessing, renderers), in execution order.
     pub fn point_layers(&self) -> &[Layer] {
-        self.layers.get(..self.cnn_layer).unwrap_or(&[])
+        prefix(&self.layers, self.cnn_layer, "plan: more layers than its capacity")
     }
 
     /// The CNN's operations, in execution order.
     pub fn ops(&self) -> &[Op] {
-        self.ops.get(..self.n_ops).unwrap_or(&[])
+        prefix(&self.ops, self.n_ops, "plan: more ops than its capacity")
     }
 
     /// The ops of one section of the CNN.
@@ -462,7 +462,9 @@ impl Plan {
             Section::Fpn => self.fpn_at..self.heads_at,
             Section::Heads => self.heads_at..self.n_ops,
         };
-        self.ops.get(r).unwrap_or(&[])
+        let ops = self.ops();
+        debug_assert!(r.start <= r.end && r.end <= ops.len(), "plan: a section outside the ops");
+        ops.get(r).unwrap_or_default()
     }
 
     /// The largest extent of `slot` (all zero for a slot this network never uses).
@@ -532,7 +534,8 @@ impl Plan {
         then: Then,
     ) -> Result<(), Error> {
         let first = *self.layers().get(layers.start).ok_or_else(|| too_big("network: layer out of range"))?;
-        let c_out = self.layers().get(layers.clone()).unwrap_or(&[]).iter().map(|l| l.c_out).sum::<usize>();
+        let group = self.layers().get(layers.clone()).ok_or_else(|| too_big("network: layer out of range"))?;
+        let c_out = group.iter().map(|l| l.c_out).sum::<usize>();
         let stride = match first.kind {
             LayerKind::ConvBn { stride, .. } => stride,
             _ => 1,

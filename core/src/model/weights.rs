@@ -5,7 +5,7 @@
 //! description of the network: the checks, the packing, the executors and the host-side
 //! writers all read it.
 
-use crate::error::{Error, ModelFault, Name};
+use crate::error::{prefix, Error, ModelFault, Name};
 use crate::model::config::Config;
 use crate::model::plan::{ConvOp, Part, Plan};
 pub use crate::model::plan::{Layer, LayerKind};
@@ -117,7 +117,7 @@ pub fn check(plan: &Plan, st: &SafeTensors<'_>) -> Result<WeightDtype, Error> {
             if !found {
                 let mut buf = [0u8; crate::error::MAX_NAME_BYTES];
                 let n = key.copy_str(&mut buf).unwrap_or(0);
-                let s = core::str::from_utf8(buf.get(..n).unwrap_or(&[])).unwrap_or("?");
+                let s = core::str::from_utf8(prefix(&buf, n, "check: a name longer than its buffer")).unwrap_or("?");
                 return Err(Error::model(ModelFault::UnexpectedTensor, s));
             }
         }
