@@ -1,6 +1,6 @@
 //! The dense conv kernels on the shapes of real layers (Astyx grid, compact and paper
-//! backbones): the reference kernel, the register-tiled one and the fast one (what `conv2d`
-//! dispatches to), and the fast one split over two threads (`conv2d_par` with
+//! backbones): the reference kernel, the register-tiled one and the fast one (what the
+//! dispatching kernel `Auto` picks), and the fast one split over two threads (`conv2d_par` with
 //! `kpbev::threads::TwoThreads`), with GFLOP/s printed per shape and as a fraction of this
 //! machine's measured FMA peak (`kpbev::peak`, same build, same thread count): the median of 21
 //! timed runs after 3 warm-up runs. Run:
@@ -11,8 +11,9 @@ use std::time::Instant;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use kpbev_core::model::weights::Packed;
-use kpbev_core::nn::conv::{conv2d, conv2d_par, conv2d_reference, out_size, ConvShape};
-use kpbev_core::nn::conv_tiled::conv2d_tiled;
+use kpbev_core::nn::conv::{out_size, Call, ConvKernel, ConvShape, Reference};
+use kpbev_core::nn::conv_tiled::Tiled;
+use kpbev_core::nn::dispatch::{conv2d_par, Auto};
 
 fn bench(c: &mut Criterion) {
     let peak = kpbev::peak::fma_gflops_one_thread(1.0);
@@ -43,11 +44,14 @@ fn bench(c: &mut Criterion) {
             if kernel == "tiled" && stride != 1 {
                 continue;
             }
-            let run = |out: &mut [f32]| match kernel {
-                "reference" => conv2d_reference(black_box(&x), s, &layer, out, false, true),
-                "tiled" => conv2d_tiled(black_box(&x), s, &layer, out, false, true, None),
-                "dispatch" => conv2d(black_box(&x), s, &layer, out, false, true),
-                _ => conv2d_par(black_box(&x), s, &layer, out, false, true, Some(&two), None),
+            let run = |out: &mut [f32]| {
+                let c = Call::dense(black_box(&x[..]), s, false, true);
+                match kernel {
+                    "reference" => _ = Reference::conv(c, &layer, out),
+                    "tiled" => _ = Tiled::conv(c, &layer, out),
+                    "dispatch" => _ = Auto::conv(c, &layer, out),
+                    _ => conv2d_par(c, &layer, out, Some(&two)),
+                }
             };
             // Warm up (caches, and the two-thread pool's workers), then time.
             for _ in 0..3 {

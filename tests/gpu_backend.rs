@@ -8,7 +8,7 @@ use crate::common::*;
 use kpbev::model_file::Dtype;
 use kpbev_core::model::plan::Slot;
 use kpbev_core::model::ModelFile;
-use kpbev_core::nn::conv::{conv2d_reference, ConvShape};
+use kpbev_core::nn::conv::{Call, ConvKernel, ConvShape, Reference};
 use kpbev_core::nn::upsample::upsample2;
 use kpbev_core::{Detection, Detector, Pose, Preset};
 use kpbev_gpu::plan::{plan, Buf, Op};
@@ -215,7 +215,8 @@ fn plan_on_the_cpu_equals_the_detector() {
                     };
                     let x = mem[src.buf.index()][src.off..].to_vec();
                     let shape = ConvShape { h, w: width, k: layer.k, stride };
-                    conv2d_reference(&x, shape, &packed, &mut mem[dst.buf.index()][dst.off..], accumulate, relu);
+                    let c = Call::dense(&x[..], shape, accumulate, relu);
+                    Reference::conv(c, &packed, &mut mem[dst.buf.index()][dst.off..]);
                 }
                 Op::Upsample { src, dst, c, h, w: width } => {
                     let x = mem[src.buf.index()][src.off..].to_vec();

@@ -9,7 +9,8 @@ use kpbev_core::grid::hash::{slots_for, CellTable};
 use kpbev_core::grid::neighbors::{IndexBuffers, RadiusIndex};
 use kpbev_core::model::config::Grid;
 use kpbev_core::model::weights::Packed;
-use kpbev_core::nn::conv::{conv2d, ConvShape};
+use kpbev_core::nn::conv::{Call, ConvKernel, ConvShape};
+use kpbev_core::nn::dispatch::Auto;
 use kpbev_core::point::kpconv::{kpconv_at, Rows};
 use kpbev_core::post::decode::{decode, DecodeBuffers};
 use kpbev_core::post::iou::{rotated_iou, BevBox};
@@ -176,7 +177,8 @@ fn hand_conv() {
         let bias = [s["bias"].as_f64().unwrap() as f32];
         let layer = Packed { w: &k, bias: &bias, kernel_points: &[], c_in: 1, c_out: 1 };
         let mut out = vec![0f32; side * side];
-        conv2d(&x, ConvShape { h: 3, w: 3, k: 3, stride }, &layer, &mut out, false, s["relu"].as_bool().unwrap());
+        let shape = ConvShape { h: 3, w: 3, k: 3, stride };
+        assert!(Auto::conv(Call::dense(&x[..], shape, false, s["relu"].as_bool().unwrap()), &layer, &mut out));
         close(&out, &flat(&s["expected"]), key);
     }
 }

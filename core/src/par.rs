@@ -1,7 +1,7 @@
 //! Running a frame's heavy loops on more than one core, without threads in the core: the host
 //! hands in a [`Fork`] (on std: `kpbev::threads::TwoThreads`, one persistent worker); the convs
 //! split their blocks of output channels in two halves that run at once, an odd block left over
-//! by output rows (`nn::conv::conv2d_par`), and the point loops (KPConv preprocessing, KPBEV
+//! by output rows (`nn::dispatch::conv2d_par`), and the point loops (KPConv preprocessing, KPBEV
 //! rendering) their points or anchors ([`split_rows`]). Each output element is computed by
 //! the same code in the same order as without a fork, so the results are the same bits.
 

@@ -3,7 +3,6 @@
 //! nothing and copies class names into fixed buffers, so the model bytes may be freed later.
 
 use crate::error::{Error, ModelFault, Name};
-use crate::model::json::JsonValue;
 
 /// Most scales a model may render (SPEC 2: one or four).
 pub const MAX_SCALES: usize = 4;
@@ -463,10 +462,5 @@ impl Config {
             return bad("pre_nms_top_k");
         }
         Ok(())
-    }
-
-    /// Reads the config from the `kpbev.config` JSON object (see `docs/model-format.md`).
-    pub fn from_json(root: &JsonValue<'_>) -> Result<Config, Error> {
-        crate::model::config_json::parse(root)
     }
 }

@@ -122,6 +122,15 @@ fn indexed(base: &str, i: usize, field: &str) -> Name {
     n
 }
 
+impl Config {
+    /// Reads the config from the `kpbev.config` JSON object (see `docs/model-format.md`):
+    /// [`parse`]. Defined here, not in `config.rs`, so that the config does not import its
+    /// JSON reader (which imports the config).
+    pub fn from_json(root: &JsonValue<'_>) -> Result<Config, Error> {
+        parse(root)
+    }
+}
+
 /// Reads the config object (see the module doc for what is required).
 pub(crate) fn parse(root: &JsonValue<'_>) -> Result<Config, Error> {
     if root.kind() != JsonKind::Object {

@@ -1,13 +1,15 @@
 //! 2D convolution over `[C, H, W]` maps with folded BatchNorm (bias), optional accumulation
-//! into the output (residual add) and ReLU. [`conv2d_reference`] is the oracle: a direct conv
-//! written as row-wise multiply-adds. [`conv2d`] dispatches 1×1 and 3×3 convs at stride 1 or
-//! 2 over f32 maps to the fast kernel of `conv_fast.rs`, other stride-1 convs (f16 grids) to
-//! the register-tiled kernel of `conv_tiled.rs`, both tested against the oracle. Both can skip
-//! background tiles (`sparse.rs`).
+//! into the output (residual add) and ReLU: what every conv kernel computes. A kernel is a
+//! [`ConvKernel`]: it takes one [`Call`] (input, shape, options, the tiles it may skip), the
+//! packed layer and the output. [`Reference`] is the oracle, a direct conv written as row-wise
+//! multiply-adds; the fast kernel (`conv_fast.rs`, 1×1 and 3×3 at stride 1 or 2 over f32 maps)
+//! and the register-tiled one (`conv_tiled.rs`, stride 1, f16 grids) sit beside it, and
+//! `dispatch.rs` picks one per call. One test suite (`conv_kernel_tests!`) runs every kernel
+//! against the reference on the inputs it gets in production.
+//!
+//! This file imports no other kernel: the kernels import it, the dispatcher imports them.
 
 use crate::model::weights::Packed;
-use crate::nn::conv_fast;
-use crate::nn::sparse::Skip;
 use crate::num::Elem;
 
 /// Output size of a `k`×`k` conv with padding `k/2` and `stride` over `n` inputs.
@@ -26,7 +28,49 @@ pub struct ConvShape {
     pub stride: usize,
 }
 
+impl ConvShape {
+    /// Cells of one output channel: `out_size(h) · out_size(w)`.
+    #[inline]
+    pub fn out_cells(&self) -> usize {
+        out_size(self.h, self.k, self.stride) * out_size(self.w, self.k, self.stride)
+    }
+}
+
+/// What a kernel may skip: tiles of output cells that are all inactive get the background
+/// (`sparse.rs` marks the mask and computes the background).
+#[derive(Clone, Copy)]
+pub struct Skip<'a> {
+    pub mask: &'a [u8],
+    pub bg: &'a [f32],
+}
+
+impl Skip<'_> {
+    /// Whether output cells `at .. at + n` are all inactive.
+    #[inline]
+    pub fn inactive(&self, at: usize, n: usize) -> bool {
+        self.mask.get(at..at + n).is_some_and(|m| m.iter().all(|&v| v == 0))
+    }
+
+    /// Writes the background of channels `co0 .. co0 + nco` into output cells `at .. at + n`
+    /// (`plane` cells a channel).
+    #[inline]
+    pub fn fill(&self, out: &mut [f32], plane: usize, at: usize, n: usize, co0: usize, nco: usize) {
+        for c in co0..co0 + nco {
+            let b = self.bg.get(c).copied().unwrap_or(0.0);
+            if let Some(o) = out.get_mut(c * plane + at..c * plane + at + n) {
+                o.fill(b);
+            }
+        }
+    }
+
+    /// The same skip for the output channels from `c` on (a split conv's second half).
+    pub fn from_channel(self, c: usize) -> Self {
+        Skip { mask: self.mask, bg: self.bg.get(c..).unwrap_or(&[]) }
+    }
+}
+
 /// One conv call's input and options: what every kernel takes besides the layer and output.
+/// `x` is `[c_in, h, w]` (`I`: f32 maps, or the f16 grids), the output `[c_out, oh, ow]`.
 #[derive(Clone, Copy)]
 pub struct Call<'a, I = f32> {
     pub x: &'a [I],
@@ -38,180 +82,77 @@ pub struct Call<'a, I = f32> {
     pub skip: Option<Skip<'a>>,
 }
 
-impl<I> Call<'_, I> {
+impl<'a, I: Elem> Call<'a, I> {
+    /// A dense call (no skip): `out (+)= conv(x)`, then the optional ReLU.
+    pub fn dense(x: &'a [I], s: ConvShape, accumulate: bool, relu: bool) -> Self {
+        Call { x, s, accumulate, relu, skip: None }
+    }
+
     /// The same call for the layer's output channels from `c` on (a split's second part).
-    fn channels_from(self, c: usize) -> Self {
+    pub fn channels_from(self, c: usize) -> Self {
         Call { skip: self.skip.map(|k| k.from_channel(c)), ..self }
     }
-}
 
-/// [`conv2d`], split over the host's [`Fork`] when given and the conv is big enough. The fast
-/// kernel's blocks of [`conv_fast::CO`] output channels go half to each thread; an odd block
-/// left over is split by output rows, at the row that halves its active cells (all cells when
-/// dense). Other kernels split the output channels at a block. Each element is computed by the
-/// same kernel in the same order as unsplit, so the result is the same bits.
-#[allow(clippy::too_many_arguments)]
-pub fn conv2d_par<I: Elem, T: Elem>(
-    x: &[I],
-    s: ConvShape,
-    layer: &Packed<'_, T>,
-    out: &mut [f32],
-    accumulate: bool,
-    relu: bool,
-    fork: Option<&dyn crate::par::Fork>,
-    skip: Option<Skip<'_>>,
-) {
-    let (oh, ow) = (out_size(s.h, s.k, s.stride), out_size(s.w, s.k, s.stride));
-    let macs = layer.c_out * layer.c_in * s.k * s.k * oh * ow;
-    let fork = fork.filter(|_| macs >= crate::par::MIN_SPLIT_MACS);
-    let done = match (fork, I::as_f32(x)) {
-        (Some(f), Some(x)) if conv_fast::supports(s.k, s.stride) => {
-            split_fast(Call { x, s, accumulate, relu, skip }, layer, out, f)
-        }
-        (Some(f), _) => split_channels(Call { x, s, accumulate, relu, skip }, layer, out, f),
-        _ => false,
-    };
-    if !done {
-        conv2d_skip(x, s, layer, out, accumulate, relu, skip);
+    /// The same call over the input as f32, when `I` is f32 (the fast kernel reads f32 maps
+    /// in place); `None` for f16 grids.
+    #[inline]
+    pub fn as_f32(self) -> Option<Call<'a, f32>> {
+        let x = I::as_f32(self.x)?;
+        Some(Call { x, s: self.s, accumulate: self.accumulate, relu: self.relu, skip: self.skip })
     }
 }
 
-/// Some output channels of a layer and their output.
-type Part<'w, 'o, T> = (Packed<'w, T>, &'o mut [f32]);
-
-/// `layer` (`kk` taps) and its output `out` (`plane` cells a channel) split at output channel
-/// `c`: the channels before `c` and those from `c` on, or `None` if a buffer is too short.
-fn split_at<'w, 'o, T: Elem>(
-    layer: &Packed<'w, T>,
-    kk: usize,
-    out: &'o mut [f32],
-    plane: usize,
-    c: usize,
-) -> Option<[Part<'w, 'o, T>; 2]> {
-    if layer.w.len() < layer.c_out * layer.c_in * kk || layer.bias.len() < layer.c_out {
-        return None;
-    }
-    let (wa, wb) = layer.w.split_at_checked(c * layer.c_in * kk)?;
-    let (ba, bb) = layer.bias.split_at_checked(c)?;
-    let (oa, ob) = out.split_at_mut_checked(c * plane)?;
-    let rest = layer.c_out.checked_sub(c)?;
-    let part = |w, bias, c_out| Packed { w, bias, kernel_points: &[], c_in: layer.c_in, c_out };
-    Some([(part(wa, ba, c), oa), (part(wb, bb, rest), ob)])
+/// A conv kernel over inputs of `I`: `out (+)= conv(c.x)` with `layer`, then the optional ReLU.
+///
+/// Contract, for every kernel: with `c.accumulate` the old contents of `out` are added (the
+/// residual), otherwise overwritten; the output is `[layer.c_out, oh, ow]` with
+/// `oh = out_size(h, k, stride)`. Per output element the sum runs bias (after the old value
+/// when accumulating), then input channels, kernel rows, kernel columns, each step `acc + w·x`
+/// in f32, so a kernel whose steps round as the reference's ([`ConvKernel::exact`]) gives the
+/// reference's bits on finite inputs (up to the sign of a zero: the reference skips zero
+/// weights and the zero padding, others add them). A kernel that skips ([`ConvKernel::skips`])
+/// writes `c.skip`'s background into output tiles whose cells are all inactive (tiles of its
+/// own size: which cells those are is the kernel's business) and computes every other tile
+/// densely. Buffers shorter than the shape says never panic: the cells that do not fit are
+/// left alone (the result is then unspecified, not undefined).
+pub trait ConvKernel<I: Elem> {
+    /// The kernel's name (tests, benches).
+    const NAME: &'static str;
+    /// Whether the kernel computes convs of shape `s`.
+    fn supports(s: ConvShape) -> bool;
+    /// Whether its result for shape `s` is the reference's bits (same order and rounding of
+    /// every step); otherwise it agrees to rounding (the fused multiply-adds of `conv_fast.rs`).
+    fn exact(s: ConvShape) -> bool;
+    /// Whether it honours `Call::skip` for shape `s` (the reference computes every cell).
+    fn skips(s: ConvShape) -> bool;
+    /// Runs the call; `false` (nothing written) when it does not support `c.s`.
+    fn conv<T: Elem>(c: Call<'_, I>, layer: &Packed<'_, T>, out: &mut [f32]) -> bool;
 }
 
-/// The row where the active cells of `skip`'s mask (all cells without one) reach half.
-fn balance_row(oh: usize, ow: usize, skip: Option<Skip<'_>>) -> usize {
-    let Some(k) = skip else { return oh / 2 };
-    let row = |y: usize| k.mask.get(y * ow..y * ow + ow).map_or(ow, |m| m.iter().filter(|&&v| v != 0).count());
-    let total: usize = (0..oh).map(row).sum();
-    let mut seen = 0;
-    for y in 0..oh {
-        seen += row(y);
-        if 2 * seen >= total {
-            return y + 1;
-        }
-    }
-    oh / 2
-}
+/// The reference kernel: every `k`×`k` conv at every stride, over f32 or f16 inputs; the oracle
+/// of the others. It ignores `Call::skip` and computes every cell.
+pub struct Reference;
 
-/// The fast kernel on two threads (see [`conv2d_par`]); `false` (nothing written) if the
-/// buffers are too short to split.
-fn split_fast<T: Elem>(c: Call<'_>, layer: &Packed<'_, T>, out: &mut [f32], f: &dyn crate::par::Fork) -> bool {
-    use conv_fast::{conv2d_fast_rows, Band, Flat, CO};
-    let s = c.s;
-    let (oh, ow) = (out_size(s.h, s.k, s.stride), out_size(s.w, s.k, s.stride));
-    let (plane, c_out, kk) = (oh * ow, layer.c_out, s.k * s.k);
-    if out.len() < c_out * plane {
-        return false;
+impl<I: Elem> ConvKernel<I> for Reference {
+    const NAME: &'static str = "reference";
+    fn supports(_: ConvShape) -> bool {
+        true
     }
-    // Whole blocks for each thread: a = 0 .. pair, b = pair .. 2·pair; rows split the rest.
-    let pair = c_out.div_ceil(CO) / 2 * CO;
-    let b_end = (2 * pair).min(c_out);
-    let Some([(lab, oab), (ls, os)]) = split_at(layer, kk, out, plane, b_end) else { return false };
-    let Some([(la, oa), (lb, ob)]) = split_at(&lab, kk, oab, plane, pair) else { return false };
-    let shared = ls.c_out;
-    let m = if shared > 0 { balance_row(oh, ow, c.skip) } else { oh };
-    let (mut top, mut bottom): ([&mut [f32]; CO], [&mut [f32]; CO]) = Default::default();
-    for ((t, b), p) in top.iter_mut().zip(bottom.iter_mut()).zip(os.chunks_mut(plane)) {
-        (*t, *b) = p.split_at_mut((m * ow).min(p.len()));
+    fn exact(_: ConvShape) -> bool {
+        true
     }
-    let (top, bottom) = (top.get_mut(..shared).unwrap_or_default(), bottom.get_mut(..shared).unwrap_or_default());
-    let (cb, cs) = (c.channels_from(pair), c.channels_from(b_end));
-    f.join(
-        &mut || {
-            conv2d_fast_rows(c, &la, &mut Flat { out: oa, plane }, 0..oh);
-            conv2d_fast_rows(cs, &ls, &mut Band { rows: top, start: 0 }, 0..m);
-        },
-        &mut || {
-            conv2d_fast_rows(cb, &lb, &mut Flat { out: ob, plane }, 0..oh);
-            conv2d_fast_rows(cs, &ls, &mut Band { rows: bottom, start: m * ow }, m..oh);
-        },
-    );
-    true
-}
-
-/// Any kernel on two threads, the output channels split at a block; `false` (nothing
-/// written) if there is only one block or the buffers are too short.
-fn split_channels<I: Elem, T: Elem>(
-    c: Call<'_, I>,
-    layer: &Packed<'_, T>,
-    out: &mut [f32],
-    f: &dyn crate::par::Fork,
-) -> bool {
-    let s = c.s;
-    let plane = out_size(s.h, s.k, s.stride) * out_size(s.w, s.k, s.stride);
-    let half = (layer.c_out / 2).div_ceil(conv_fast::CO) * conv_fast::CO;
-    if half == 0 || half >= layer.c_out {
-        return false;
+    fn skips(_: ConvShape) -> bool {
+        false
     }
-    let Some([(la, oa), (lb, ob)]) = split_at(layer, s.k * s.k, out, plane, half) else { return false };
-    let cb = c.channels_from(half);
-    f.join(&mut || conv2d_skip(c.x, s, &la, oa, c.accumulate, c.relu, c.skip), &mut || {
-        conv2d_skip(cb.x, s, &lb, ob, cb.accumulate, cb.relu, cb.skip)
-    });
-    true
-}
-
-/// `out (+)= conv(x)` then optional ReLU. `x` is `[c_in, h, w]`, `out` `[c_out, oh, ow]`.
-/// With `accumulate`, the old contents of `out` are added (the residual); otherwise overwritten.
-pub fn conv2d<I: Elem, T: Elem>(
-    x: &[I],
-    s: ConvShape,
-    layer: &Packed<'_, T>,
-    out: &mut [f32],
-    accumulate: bool,
-    relu: bool,
-) {
-    conv2d_skip(x, s, layer, out, accumulate, relu, None);
-}
-
-/// [`conv2d`] that writes `skip`'s background into output tiles its mask leaves out (the
-/// fast and tiled kernels; the reference computes every cell).
-pub fn conv2d_skip<I: Elem, T: Elem>(
-    x: &[I],
-    s: ConvShape,
-    layer: &Packed<'_, T>,
-    out: &mut [f32],
-    accumulate: bool,
-    relu: bool,
-    skip: Option<Skip<'_>>,
-) {
-    if s.stride <= 2 {
-        if let Some(xf) = I::as_f32(x) {
-            if conv_fast::conv2d_fast(xf, s, layer, out, accumulate, relu, skip) {
-                return;
-            }
-        }
-    }
-    if s.stride == 1 && s.k <= crate::nn::conv_tiled::MAX_K {
-        crate::nn::conv_tiled::conv2d_tiled(x, s, layer, out, accumulate, relu, skip);
-    } else {
-        conv2d_reference(x, s, layer, out, accumulate, relu);
+    fn conv<T: Elem>(c: Call<'_, I>, layer: &Packed<'_, T>, out: &mut [f32]) -> bool {
+        reference(c.x, c.s, layer, out, c.accumulate, c.relu);
+        true
     }
 }
 
-/// The reference kernel (same contract as [`conv2d`]).
-pub fn conv2d_reference<I: Elem, T: Elem>(
+/// The reference kernel's body: every output cell, the skip ignored (the call's fields as
+/// parameters, the signature the loops had before [`Call`]).
+fn reference<I: Elem, T: Elem>(
     x: &[I],
     s: ConvShape,
     layer: &Packed<'_, T>,
@@ -277,6 +218,246 @@ pub fn conv2d_reference<I: Elem, T: Elem>(
     }
 }
 
+/// Instantiates the shared kernel test suite ([`suite`]) as module `$name`: kernel `$k` over
+/// inputs `$i` and weights `$t` (tract's `test_mmm_kernel_f32!`). Invoke it beside each kernel,
+/// once for every pair of element types the kernel gets in production.
+#[cfg(test)]
+macro_rules! conv_kernel_tests {
+    ($name:ident, $k:ty, $i:ty, $t:ty) => {
+        #[cfg(test)]
+        mod $name {
+            #[allow(unused_imports)]
+            use super::*;
+            use $crate::nn::conv::suite;
+
+            #[test]
+            fn matches_the_reference() {
+                suite::matches_the_reference::<$k, $i, $t>();
+            }
+
+            #[test]
+            fn skips_only_background_tiles() {
+                suite::skips_only_background_tiles::<$k, $i, $t>();
+            }
+
+            #[test]
+            fn short_buffers_never_panic() {
+                suite::short_buffers_never_panic::<$k, $i, $t>();
+            }
+        }
+    };
+}
+#[cfg(test)]
+pub(crate) use conv_kernel_tests;
+
+/// The test suite every [`ConvKernel`] runs ([`conv_kernel_tests!`]): on the shapes of the
+/// presets' convs (their channel counts, maps cut to a few tiles) and the edges of the tilings,
+/// the kernel against [`Reference`] on the same call, to the bit where [`ConvKernel::exact`]
+/// says so, else within [`suite::TOLERANCE`] (relative, at least 1 absolute).
+#[cfg(test)]
+pub(crate) mod suite {
+    extern crate std;
+    use super::*;
+    use std::vec;
+    use std::vec::Vec;
+
+    /// The tolerance of a kernel that is not [`ConvKernel::exact`]: `|got − want| ≤ TOLERANCE ·
+    /// max(|want|, 1)` (the fused multiply-adds round once where the reference rounds twice).
+    pub const TOLERANCE: f32 = 1e-5;
+
+    /// `(c_in, c_out, h, w, k, stride)`.
+    pub type Shape = (usize, usize, usize, usize, usize, usize);
+
+    /// The convs of the presets (`Config::preset`: 64 render channels, stems of 32, bottleneck
+    /// stages of widths 24 .. 96 with 4× outputs, compact basic stages 32 .. 96, multi-scale
+    /// stage inputs with the next grid's 64 channels appended, FPN of 128 or 64, heads of 96 or
+    /// 64 and the classification + regression conv of `classes + 6`), on maps of a few tiles
+    /// with interior and edge tiles, then the edges of the tilings.
+    pub const SHAPES: &[Shape] = &[
+        (64, 32, 12, 37, 3, 1),  // stem conv 0 (the rendered grid, f16 in f16 models)
+        (32, 32, 11, 21, 3, 1),  // stem conv 1
+        (32, 96, 12, 37, 1, 2),  // stage 0 downsample (1×1, stride 2)
+        (32, 24, 12, 37, 1, 1),  // bottleneck c1
+        (24, 24, 12, 37, 3, 2),  // bottleneck c2 at stride 2
+        (24, 96, 6, 19, 1, 1),   // bottleneck c3 (accumulates the residual)
+        (160, 48, 8, 22, 1, 1),  // multi-scale stage 1 input (96 + 64 channels)
+        (96, 48, 10, 21, 3, 2),  // compact stage 1 c1 (32 + 64 channels, stride 2)
+        (48, 48, 5, 11, 3, 1),   // compact c2
+        (384, 128, 3, 5, 1, 1),  // FPN lateral of the last stage
+        (128, 128, 6, 10, 3, 1), // FPN up conv
+        (128, 96, 6, 10, 3, 1),  // head tower
+        (96, 10, 6, 10, 3, 1),   // classification + regression (4 classes + 6)
+        (64, 7, 6, 11, 3, 1),    // compact head, one class + 6
+        // Tiling edges: maps of one cell, under one tile, partial channel blocks, input
+        // channels past one staged chunk (64) and not a multiple of it.
+        (2, 8, 1, 1, 3, 1),
+        (1, 1, 2, 33, 3, 1),
+        (3, 5, 2, 3, 3, 2),
+        (5, 17, 9, 37, 3, 1),
+        (4, 9, 6, 16, 1, 1),
+        (2, 9, 7, 17, 1, 2),
+        (131, 16, 4, 13, 3, 1),
+        (1, 8, 1, 1, 3, 2),
+        (7, 3, 20, 15, 1, 1),
+        (6, 5, 3, 18, 3, 1),
+        (37, 48, 9, 20, 3, 1),
+        (40, 32, 10, 18, 3, 2),
+        (33, 25, 6, 10, 1, 1),
+        (64, 16, 5, 9, 1, 2),
+        // Shapes only the reference takes.
+        (3, 4, 7, 9, 5, 1),
+        (2, 3, 9, 8, 3, 3),
+    ];
+
+    /// Pseudo-random values in [−0.5, 0.5) from `seed` (an LCG: the same values every run).
+    pub fn uniform(seed: u32) -> impl FnMut() -> f32 {
+        let mut s = seed;
+        move || {
+            s = s.wrapping_mul(1664525).wrapping_add(1013904223);
+            (s >> 8) as f32 / (1u32 << 24) as f32 - 0.5
+        }
+    }
+
+    /// Whether a kernel's `got` passes for the reference's `want`.
+    pub fn agrees(got: f32, want: f32, exact: bool) -> bool {
+        if exact {
+            got.to_bits() == want.to_bits()
+        } else {
+            (got - want).abs() <= TOLERANCE * want.abs().max(1.0)
+        }
+    }
+
+    /// One shape's input (in `I`), weights (in `T`) and biases.
+    pub struct Case<I, T> {
+        pub s: ConvShape,
+        pub x: Vec<I>,
+        pub w: Vec<T>,
+        pub b: Vec<f32>,
+        pub c_in: usize,
+        pub c_out: usize,
+    }
+
+    impl<I: Elem, T: Elem> Case<I, T> {
+        pub fn new(&(c_in, c_out, h, w, k, stride): &Shape, rnd: &mut impl FnMut() -> f32) -> Self {
+            let x = (0..c_in * h * w).map(|_| I::from_f32(rnd())).collect();
+            let wt = (0..c_out * c_in * k * k).map(|_| T::from_f32(rnd())).collect();
+            let b = (0..c_out).map(|_| rnd()).collect();
+            Case { s: ConvShape { h, w, k, stride }, x, w: wt, b, c_in, c_out }
+        }
+        pub fn layer(&self) -> Packed<'_, T> {
+            Packed { w: &self.w, bias: &self.b, kernel_points: &[], c_in: self.c_in, c_out: self.c_out }
+        }
+        pub fn out_len(&self) -> usize {
+            self.c_out * self.s.out_cells()
+        }
+    }
+
+    const MODES: [(bool, bool); 4] = [(false, false), (false, true), (true, false), (true, true)];
+
+    /// `K` equals the reference on every shape it supports (bits where exact), in every mode
+    /// (overwrite / accumulate × ReLU or not); on the others it writes nothing and says so.
+    pub fn matches_the_reference<K: ConvKernel<I>, I: Elem, T: Elem>() {
+        let mut rnd = uniform(5);
+        let mut ran = 0;
+        for shape in SHAPES {
+            let case = Case::<I, T>::new(shape, &mut rnd);
+            let (s, layer) = (case.s, case.layer());
+            for (accumulate, relu) in MODES {
+                let old: Vec<f32> = (0..case.out_len()).map(|_| rnd()).collect();
+                let (mut got, mut want) = (old.clone(), old.clone());
+                let c = Call::dense(&case.x, s, accumulate, relu);
+                if !K::supports(s) {
+                    assert!(!K::conv(c, &layer, &mut got), "{}: ran {shape:?}", K::NAME);
+                    assert!(got.iter().zip(&old).all(|(a, b)| a.to_bits() == b.to_bits()));
+                    continue;
+                }
+                assert!(K::conv(c, &layer, &mut got), "{}: refused {shape:?}", K::NAME);
+                assert!(Reference::conv(c, &layer, &mut want));
+                let exact = K::exact(s);
+                for (i, (&g, &r)) in got.iter().zip(&want).enumerate() {
+                    assert!(
+                        agrees(g, r, exact),
+                        "{}: {g} vs {r} at {i} of {shape:?} (accumulate {accumulate}, relu {relu}, exact {exact})",
+                        K::NAME
+                    );
+                }
+            }
+            ran += usize::from(K::supports(s));
+        }
+        assert!(ran >= 4, "{}: only {ran} shapes", K::NAME);
+    }
+
+    /// With a skip, every cell the mask marks is the reference's, every other one the
+    /// reference's or the background; an all-background mask gives the background everywhere
+    /// (a kernel that does not skip: the reference's result).
+    pub fn skips_only_background_tiles<K: ConvKernel<I>, I: Elem, T: Elem>() {
+        let mut rnd = uniform(9);
+        for shape in SHAPES {
+            let case = Case::<I, T>::new(shape, &mut rnd);
+            let (s, layer) = (case.s, case.layer());
+            if !K::supports(s) {
+                continue;
+            }
+            let (oh, plane) = (out_size(s.h, s.k, s.stride), s.out_cells());
+            let ow = plane / oh.max(1);
+            // Active cells in the top half only, so that whole tiles below are background.
+            let mask: Vec<u8> = (0..plane).map(|i| u8::from(i < ow * oh.div_ceil(2) && i % 7 == 3)).collect();
+            let none = vec![0u8; plane];
+            let bg: Vec<f32> = (0..case.c_out).map(|_| rnd()).collect();
+            for (accumulate, relu) in MODES {
+                let old: Vec<f32> = (0..case.out_len()).map(|_| rnd()).collect();
+                let mut want = old.clone();
+                assert!(Reference::conv(Call::dense(&case.x, s, accumulate, relu), &layer, &mut want));
+                let exact = K::exact(s);
+                for m in [&mask, &none] {
+                    let mut got = old.clone();
+                    let c = Call { skip: Some(Skip { mask: m, bg: &bg }), ..Call::dense(&case.x, s, accumulate, relu) };
+                    assert!(K::conv(c, &layer, &mut got));
+                    for (i, (&g, &r)) in got.iter().zip(&want).enumerate() {
+                        let (cell, b) = (i % plane, bg[i / plane]);
+                        let ok = if !K::skips(s) {
+                            agrees(g, r, exact)
+                        } else if core::ptr::eq(m, &none) {
+                            g.to_bits() == b.to_bits()
+                        } else if m[cell] != 0 {
+                            agrees(g, r, exact)
+                        } else {
+                            g.to_bits() == b.to_bits() || agrees(g, r, exact)
+                        };
+                        assert!(ok, "{}: {g} at {i} of {shape:?} (reference {r}, background {b})", K::NAME);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Inputs, weights, biases, outputs and masks shorter than the shape says: no panic.
+    pub fn short_buffers_never_panic<K: ConvKernel<I>, I: Elem, T: Elem>() {
+        let mut rnd = uniform(13);
+        for shape in SHAPES.iter().skip(14) {
+            let case = Case::<I, T>::new(shape, &mut rnd);
+            let s = case.s;
+            let mask = vec![1u8; s.out_cells() / 2];
+            let bg = vec![0.5f32; case.c_out / 2];
+            for cut in [0, 1, 3] {
+                let x = &case.x[..case.x.len().saturating_sub(cut * 5)];
+                let w = &case.w[..case.w.len().saturating_sub(cut)];
+                let b = &case.b[..case.b.len().saturating_sub(cut)];
+                let layer = Packed { w, bias: b, kernel_points: &[], c_in: case.c_in, c_out: case.c_out };
+                let mut out = vec![0.0f32; case.out_len().saturating_sub(cut * 3)];
+                for skip in [None, Some(Skip { mask: &mask, bg: &bg })] {
+                    let _ = K::conv(Call { x, s, accumulate: true, relu: true, skip }, &layer, &mut out);
+                    let _ = K::conv(Call { x, s, accumulate: false, relu: false, skip }, &layer, &mut []);
+                }
+            }
+        }
+    }
+}
+#[cfg(test)]
+conv_kernel_tests!(reference_f32, Reference, f32, f32);
+#[cfg(test)]
+conv_kernel_tests!(reference_f16, Reference, half::f16, half::f16);
+
 #[cfg(test)]
 mod tests {
     extern crate std;
@@ -285,18 +466,9 @@ mod tests {
     use std::vec::Vec;
 
     /// The literal 7-loop convolution.
-    #[allow(clippy::too_many_arguments)]
-    fn naive(
-        x: &[f32],
-        c_in: usize,
-        h: usize,
-        w: usize,
-        wt: &[f32],
-        b: &[f32],
-        c_out: usize,
-        k: usize,
-        s: usize,
-    ) -> Vec<f32> {
+    fn naive(x: &[f32], layer: &Packed<'_, f32>, shape: ConvShape) -> Vec<f32> {
+        let ConvShape { h, w, k, stride: s } = shape;
+        let (c_in, c_out, wt, b) = (layer.c_in, layer.c_out, layer.w, layer.bias);
         let p = k as isize / 2;
         let (oh, ow) = (out_size(h, k, s), out_size(w, k, s));
         let mut out = vec![0.0; c_out * oh * ow];
@@ -323,14 +495,7 @@ mod tests {
         out
     }
 
-    /// Pseudo-random values in [−0.5, 0.5) from `seed` (an LCG: the same values every run).
-    fn uniform(seed: u32) -> impl FnMut() -> f32 {
-        let mut s = seed;
-        move || {
-            s = s.wrapping_mul(1664525).wrapping_add(1013904223);
-            (s >> 8) as f32 / (1u32 << 24) as f32 - 0.5
-        }
-    }
+    use suite::uniform;
 
     #[test]
     fn matches_the_seven_loop_conv() {
@@ -347,87 +512,20 @@ mod tests {
             let wt: Vec<f32> = (0..c_out * c_in * k * k).map(|_| rnd()).collect();
             let b: Vec<f32> = (0..c_out).map(|_| rnd()).collect();
             let layer = Packed { w: &wt, bias: &b, kernel_points: &[], c_in, c_out };
-            let want = naive(&x, c_in, h, w, &wt, &b, c_out, k, s);
+            let shape = ConvShape { h, w, k, stride: s };
+            let want = naive(&x, &layer, shape);
             let mut got = vec![0.0; want.len()];
-            conv2d_reference(&x, ConvShape { h, w, k, stride: s }, &layer, &mut got, false, false);
+            assert!(Reference::conv(Call::dense(&x, shape, false, false), &layer, &mut got));
             for (a, b) in got.iter().zip(want.iter()) {
                 assert!((a - b).abs() < 1e-5, "{a} vs {b} for {c_in} {c_out} {h} {w} {k} {s}");
             }
             // Accumulate + ReLU: out = relu(old + conv).
             let old: Vec<f32> = (0..want.len()).map(|_| rnd()).collect();
             let mut acc = old.clone();
-            conv2d_reference(&x, ConvShape { h, w, k, stride: s }, &layer, &mut acc, true, true);
+            assert!(Reference::conv(Call::dense(&x, shape, true, true), &layer, &mut acc));
             for i in 0..want.len() {
                 assert!((acc[i] - (old[i] + want[i]).max(0.0)).abs() < 1e-5);
             }
         }
-    }
-
-    /// Runs the two halves one after the other, `b` first (any order must give the same bits).
-    struct Serial;
-    impl crate::par::Fork for Serial {
-        fn join(&self, a: &mut (dyn FnMut() + Send), b: &mut (dyn FnMut() + Send)) {
-            b();
-            a();
-        }
-    }
-
-    /// Split over a fork, every conv shape writes every output cell exactly as unsplit: whole
-    /// blocks per thread, an odd block split by rows (at the middle dense, at the half of the
-    /// active cells sparse), a single block by rows only, the f16-input kernel by channels.
-    #[test]
-    fn split_over_a_fork_is_the_same_bits() {
-        let mut rnd = uniform(11);
-        for &(c_in, c_out, h, w, k, st) in &[
-            (8, 48, 30, 40, 3, 1),
-            (8, 14, 40, 40, 3, 1),
-            (8, 32, 30, 40, 3, 1),
-            (8, 40, 30, 40, 3, 2),
-            (20, 64, 20, 24, 1, 1),
-            (16, 80, 30, 30, 1, 2),
-        ] {
-            let (oh, ow) = (out_size(h, k, st), out_size(w, k, st));
-            let x: Vec<f32> = (0..c_in * h * w).map(|_| rnd()).collect();
-            let x16: Vec<half::f16> = x.iter().map(|&v| half::f16::from_f32(v)).collect();
-            let wt: Vec<f32> = (0..c_out * c_in * k * k).map(|_| rnd()).collect();
-            let b: Vec<f32> = (0..c_out).map(|_| rnd()).collect();
-            let layer = Packed { w: &wt, bias: &b, kernel_points: &[], c_in, c_out };
-            let s = ConvShape { h, w, k, stride: st };
-            assert!(c_out * c_in * k * k * oh * ow >= crate::par::MIN_SPLIT_MACS / 8);
-            // Active cells only in the first rows, so the sparse balance row is not the middle.
-            let mask: Vec<u8> = (0..oh * ow).map(|i| u8::from(i < ow * (oh / 4) && i % 3 == 0)).collect();
-            let bg: Vec<f32> = (0..c_out).map(|_| rnd()).collect();
-            assert!(balance_row(oh, ow, Some(Skip { mask: &mask, bg: &bg })) <= oh / 4);
-            for skip in [None, Some(Skip { mask: &mask, bg: &bg })] {
-                for (accumulate, relu) in [(false, true), (true, false)] {
-                    let old: Vec<f32> = (0..c_out * oh * ow).map(|_| rnd()).collect();
-                    let (mut one, mut two) = (old.clone(), old.clone());
-                    conv2d_skip(&x, s, &layer, &mut one, accumulate, relu, skip);
-                    split_fast(Call { x: &x, s, accumulate, relu, skip }, &layer, &mut two, &Serial);
-                    assert!(one.iter().zip(&two).all(|(a, b)| a.to_bits() == b.to_bits()), "{c_out} {h} {w} {k} {st}");
-                    // Through the dispatcher with a fork, and the f16-input kernel's channel split.
-                    let mut par = old.clone();
-                    conv2d_par(&x, s, &layer, &mut par, accumulate, relu, Some(&Serial), skip);
-                    assert!(one.iter().zip(&par).all(|(a, b)| a.to_bits() == b.to_bits()));
-                    if st == 1 {
-                        let (mut one, mut two) = (old.clone(), old.clone());
-                        conv2d_skip(&x16, s, &layer, &mut one, accumulate, relu, skip);
-                        let split =
-                            split_channels(Call { x: &x16, s, accumulate, relu, skip }, &layer, &mut two, &Serial);
-                        // One block (14 channels) is not split by channels.
-                        assert_eq!(split, c_out > conv_fast::CO);
-                        assert!(!split || one.iter().zip(&two).all(|(a, b)| a.to_bits() == b.to_bits()));
-                    }
-                }
-            }
-        }
-        // Nothing to split: one block for the channel split, short buffers for either.
-        let layer = Packed { w: &[0.5f32; 9 * 16], bias: &[0.0; 16], kernel_points: &[], c_in: 1, c_out: 16 };
-        let s = ConvShape { h: 4, w: 4, k: 3, stride: 1 };
-        let c = Call { x: &[0.0f32; 16], s, accumulate: false, relu: false, skip: None };
-        assert!(!split_channels(c, &layer, &mut [0.0; 256], &Serial));
-        let short = Packed { w: &[0.5f32; 9 * 8], bias: &[0.0; 16], kernel_points: &[], c_in: 1, c_out: 16 };
-        assert!(!split_fast(c, &short, &mut [0.0; 256], &Serial));
-        assert!(!split_fast(c, &layer, &mut [0.0; 100], &Serial));
     }
 }

@@ -8,15 +8,15 @@
 //! columns (twelve accumulators) spilled to the stack and ran slower. Stride 2 costs what stride 1 does:
 //! inputs are broadcast, never shuffled. Interior tiles read the input rows in place; edge tiles
 //! copy a zero-padded window. Per output element the sum runs bias, then input channels, rows,
-//! columns, as `conv2d_reference`, so the two agree to rounding (tested). A call may compute a
-//! band of output rows only ([`conv2d_fast_rows`], into a [`Band`]): that is how two threads
-//! share a block of channels, each element still computed by the same code in the same order.
+//! columns, as the reference kernel: the same bits where the steps are not fused, else the same
+//! to rounding (the shared kernel suite tests both). A call may compute a band of output rows
+//! only ([`Fast::rows`], into a [`Band`]): that is how two threads share a block of channels,
+//! each element still computed by the same code in the same order.
 
 use core::ops::Range;
 
 use crate::model::weights::Packed;
-use crate::nn::conv::{out_size, Call, ConvShape};
-use crate::nn::sparse::Skip;
+use crate::nn::conv::{out_size, Call, ConvKernel, ConvShape};
 use crate::num::Elem;
 
 /// Output channels per tile (two 8-wide vectors).
@@ -63,35 +63,47 @@ impl Dst for Band<'_, '_> {
     }
 }
 
-/// Whether [`conv2d_fast`] handles a `k`×`k` conv at `stride`.
-pub fn supports(k: usize, stride: usize) -> bool {
+/// The fast kernel: 1×1 and 3×3 convs at stride 1 or 2 over f32 maps (f32 or f16 weights).
+pub struct Fast;
+
+/// Whether the fast kernel handles a `k`×`k` conv at `stride`.
+fn handles(k: usize, stride: usize) -> bool {
     matches!((k, stride), (1 | 3, 1 | 2))
 }
 
-/// Conv for `k` = 1 or 3 at stride 1 or 2 (others: `false`, nothing written); see `conv2d`.
-pub fn conv2d_fast<T: Elem>(
-    x: &[f32],
-    s: ConvShape,
-    layer: &Packed<'_, T>,
-    out: &mut [f32],
-    accumulate: bool,
-    relu: bool,
-    skip: Option<Skip<'_>>,
-) -> bool {
-    let plane = out_size(s.h, s.k, s.stride) * out_size(s.w, s.k, s.stride);
-    conv2d_fast_rows(Call { x, s, accumulate, relu, skip }, layer, &mut Flat { out, plane }, 0..usize::MAX)
+impl ConvKernel<f32> for Fast {
+    const NAME: &'static str = "fast";
+    #[inline]
+    fn supports(s: ConvShape) -> bool {
+        handles(s.k, s.stride)
+    }
+    #[inline]
+    fn exact(s: ConvShape) -> bool {
+        !fuses(s.k, s.stride)
+    }
+    #[inline]
+    fn skips(_: ConvShape) -> bool {
+        true
+    }
+    fn conv<T: Elem>(c: Call<'_>, layer: &Packed<'_, T>, out: &mut [f32]) -> bool {
+        let plane = c.s.out_cells();
+        Fast::rows(c, layer, &mut Flat { out, plane }, 0..usize::MAX)
+    }
 }
 
-/// [`conv2d_fast`] for output rows `rows` only (clipped to the map), written through `dst`.
-pub fn conv2d_fast_rows<T: Elem, D: Dst>(c: Call<'_>, layer: &Packed<'_, T>, dst: &mut D, rows: Range<usize>) -> bool {
-    match (c.s.k, c.s.stride) {
-        (3, 1) => run::<T, D, 3, 9, 1, { XC + 2 }>(c, layer, dst, rows),
-        (1, 1) => run::<T, D, 1, 1, 1, XC>(c, layer, dst, rows),
-        (3, 2) => run::<T, D, 3, 9, 2, { 2 * XC + 1 }>(c, layer, dst, rows),
-        (1, 2) => run::<T, D, 1, 1, 2, { 2 * XC - 1 }>(c, layer, dst, rows),
-        _ => return false,
+impl Fast {
+    /// [`Fast`]'s conv for output rows `rows` only (clipped to the map), written through `dst`;
+    /// `false` (nothing written) for a shape it does not support.
+    pub fn rows<T: Elem, D: Dst>(c: Call<'_>, layer: &Packed<'_, T>, dst: &mut D, rows: Range<usize>) -> bool {
+        match (c.s.k, c.s.stride) {
+            (3, 1) => run::<T, D, 3, 9, 1, { XC + 2 }>(c, layer, dst, rows),
+            (1, 1) => run::<T, D, 1, 1, 1, XC>(c, layer, dst, rows),
+            (3, 2) => run::<T, D, 3, 9, 2, { 2 * XC + 1 }>(c, layer, dst, rows),
+            (1, 2) => run::<T, D, 1, 1, 2, { 2 * XC - 1 }>(c, layer, dst, rows),
+            _ => return false,
+        }
+        true
     }
-    true
 }
 
 /// Zeros for rows and columns outside the map.
@@ -289,10 +301,10 @@ fn fma<const K: usize>(a: &mut V, w: &V, x: f32) {
 /// `fma` target feature, e.g. `-C target-cpu=native` or `x86-64-v3`).
 pub const FUSED: bool = cfg!(all(target_arch = "x86_64", target_feature = "fma"));
 
-/// Whether [`conv2d_fast`] computes a `k`×`k` conv at `stride` with fused multiply-adds (the
-/// sparse background must then be summed the same way).
+/// Whether [`Fast`] computes a `k`×`k` conv at `stride` with fused multiply-adds (the sparse
+/// background must then be summed the same way).
 pub fn fuses(k: usize, stride: usize) -> bool {
-    FUSED && k == 3 && supports(k, stride)
+    FUSED && k == 3 && handles(k, stride)
 }
 
 /// `acc + w · x` with one rounding: the fused kernel's step for one lane (the hardware
@@ -312,77 +324,13 @@ pub fn fused_madd(acc: f32, w: f32, x: f32) -> f32 {
 }
 
 #[cfg(test)]
-mod tests {
-    extern crate std;
-    use super::*;
-    use crate::nn::conv::conv2d_reference;
-    use half::f16;
-    use std::vec::Vec;
+crate::nn::conv::conv_kernel_tests!(fast_f32_weights, Fast, f32, f32);
+#[cfg(test)]
+crate::nn::conv::conv_kernel_tests!(fast_f16_weights, Fast, f32, half::f16);
 
-    #[test]
-    fn matches_the_reference_kernel() {
-        let mut seed = 5u32;
-        let mut rnd = || {
-            seed = seed.wrapping_mul(1664525).wrapping_add(1013904223);
-            (seed >> 8) as f32 / (1u32 << 24) as f32 - 0.5
-        };
-        for &(c_in, c_out, h, w, k, st) in &[
-            (3, 4, 8, 8, 3, 1),
-            (5, 17, 9, 37, 3, 1),
-            (4, 9, 6, 16, 1, 1),
-            (2, 8, 1, 1, 3, 1),
-            (7, 3, 20, 15, 1, 1),
-            (1, 1, 2, 33, 3, 1),
-            (16, 24, 12, 48, 3, 1),
-            (6, 5, 3, 18, 3, 1),
-            (3, 2, 4, 17, 1, 1),
-            (5, 16, 16, 48, 3, 2),
-            (3, 11, 9, 35, 3, 2),
-            (4, 8, 10, 34, 1, 2),
-            (2, 9, 7, 17, 1, 2),
-            (1, 8, 1, 1, 3, 2),
-            // More input channels than one staged chunk (CH), and not a multiple of it.
-            (37, 48, 9, 20, 3, 1),
-            (40, 32, 10, 18, 3, 2),
-            (33, 25, 6, 10, 1, 1),
-            (CH, 16, 5, 9, 1, 2),
-            (2 * CH + 3, 16, 4, 13, 3, 1),
-        ] {
-            let x: Vec<f32> = (0..c_in * h * w).map(|_| rnd()).collect();
-            let wt: Vec<f32> = (0..c_out * c_in * k * k).map(|_| rnd()).collect();
-            let w16: Vec<f16> = wt.iter().map(|&v| f16::from_f32(v)).collect();
-            let b: Vec<f32> = (0..c_out).map(|_| rnd()).collect();
-            let l32 = Packed { w: &wt, bias: &b, kernel_points: &[], c_in, c_out };
-            let l16 = Packed { w: &w16, bias: &b, kernel_points: &[], c_in, c_out };
-            let s = ConvShape { h, w, k, stride: st };
-            let n_out = c_out * out_size(h, k, st) * out_size(w, k, st);
-            for (accumulate, relu) in [(false, false), (true, true), (false, true), (true, false)] {
-                let old: Vec<f32> = (0..n_out).map(|_| rnd()).collect();
-                let (mut a, mut r) = (old.clone(), old.clone());
-                assert!(conv2d_fast(&x, s, &l32, &mut a, accumulate, relu, None));
-                conv2d_reference(&x, s, &l32, &mut r, accumulate, relu);
-                for (u, v) in a.iter().zip(r.iter()) {
-                    assert!((u - v).abs() <= 1e-5 * v.abs().max(1.0), "{u} vs {v} ({c_in} {c_out} {h} {w} {k} {st})");
-                }
-                let (mut a, mut r) = (old.clone(), old.clone());
-                assert!(conv2d_fast(&x, s, &l16, &mut a, accumulate, relu, None));
-                conv2d_reference(&x, s, &l16, &mut r, accumulate, relu);
-                for (u, v) in a.iter().zip(r.iter()) {
-                    assert!((u - v).abs() <= 1e-5 * v.abs().max(1.0), "f16 weights: {u} vs {v}");
-                }
-            }
-        }
-        let layer = Packed::<f32> { w: &[], bias: &[], kernel_points: &[], c_in: 1, c_out: 1 };
-        assert!(!conv2d_fast(
-            &[0.0; 25],
-            ConvShape { h: 5, w: 5, k: 5, stride: 1 },
-            &layer,
-            &mut [0.0; 25],
-            false,
-            false,
-            None
-        ));
-    }
+#[cfg(test)]
+mod tests {
+    use super::*;
 
     /// One rounding: where `acc + w · x` rounds twice and loses the low bits of the product,
     /// the fused step keeps them (and equals libm's correctly rounded `fmaf` in every build).

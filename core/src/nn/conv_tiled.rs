@@ -1,12 +1,12 @@
 //! The register-tiled stride-1 convolution: each output tile of `CO` channels × `XW` columns
 //! is accumulated in fixed-size arrays over all input channels and kernel taps, then stored
 //! once, so the inner loop is a fixed-length multiply-add the compiler turns into SIMD. Same
-//! contract and summation order per output element as `conv2d_reference` (bias first, then
-//! input channels, rows, columns), so results agree to rounding.
+//! contract and summation order per output element as the reference kernel (bias first, then
+//! input channels, rows, columns, unfused steps), so the same bits. In production it runs the
+//! first stem conv of f16 models, whose input is the f16 grid (the fast kernel reads f32 only).
 
 use crate::model::weights::Packed;
-use crate::nn::conv::{out_size, ConvShape};
-use crate::nn::sparse::Skip;
+use crate::nn::conv::{out_size, Call, ConvKernel, ConvShape};
 use crate::num::Elem;
 
 /// Output channels per tile.
@@ -16,16 +16,36 @@ pub const XW: usize = 16;
 /// Largest kernel the tiled path takes.
 pub const MAX_K: usize = 3;
 
-/// Stride-1 `k`×`k` conv (`k ≤ 3`) with padding `k/2`; see `conv2d_skip`.
-pub fn conv2d_tiled<I: Elem, T: Elem>(
-    x: &[I],
-    s: ConvShape,
-    layer: &Packed<'_, T>,
-    out: &mut [f32],
-    accumulate: bool,
-    relu: bool,
-    skip: Option<Skip<'_>>,
-) {
+/// The register-tiled kernel: stride-1 `k`×`k` convs (`k ≤ MAX_K`, padding `k/2`) over f32 or
+/// f16 inputs.
+pub struct Tiled;
+
+impl<I: Elem> ConvKernel<I> for Tiled {
+    const NAME: &'static str = "tiled";
+    #[inline]
+    fn supports(s: ConvShape) -> bool {
+        s.stride == 1 && s.k <= MAX_K
+    }
+    #[inline]
+    fn exact(_: ConvShape) -> bool {
+        true
+    }
+    #[inline]
+    fn skips(_: ConvShape) -> bool {
+        true
+    }
+    fn conv<T: Elem>(c: Call<'_, I>, layer: &Packed<'_, T>, out: &mut [f32]) -> bool {
+        if !<Tiled as ConvKernel<I>>::supports(c.s) {
+            return false;
+        }
+        tiled(c, layer, out);
+        true
+    }
+}
+
+/// [`Tiled`]'s body.
+fn tiled<I: Elem, T: Elem>(c: Call<'_, I>, layer: &Packed<'_, T>, out: &mut [f32]) {
+    let Call { x, s, accumulate, relu, skip } = c;
     let ConvShape { h, w, k, .. } = s;
     let (c_in, c_out) = (layer.c_in, layer.c_out);
     let p = k / 2;
@@ -114,43 +134,8 @@ pub fn conv2d_tiled<I: Elem, T: Elem>(
     }
 }
 
+// In production the f16 grid with f16 weights; f32 is what the kernel computes elsewhere.
 #[cfg(test)]
-mod tests {
-    extern crate std;
-    use super::*;
-    use crate::nn::conv::conv2d_reference;
-    use std::vec::Vec;
-
-    #[test]
-    fn matches_the_reference_kernel() {
-        let mut seed = 99u32;
-        let mut rnd = || {
-            seed = seed.wrapping_mul(1664525).wrapping_add(1013904223);
-            (seed >> 8) as f32 / (1u32 << 24) as f32 - 0.5
-        };
-        for &(c_in, c_out, h, w, k) in &[
-            (3, 4, 8, 8, 3),
-            (5, 17, 9, 37, 3),
-            (4, 9, 6, 16, 1),
-            (2, 8, 1, 1, 3),
-            (7, 3, 20, 15, 1),
-            (1, 1, 2, 33, 3),
-            (16, 24, 12, 48, 3),
-        ] {
-            let x: Vec<f32> = (0..c_in * h * w).map(|_| rnd()).collect();
-            let wt: Vec<f32> = (0..c_out * c_in * k * k).map(|_| rnd()).collect();
-            let b: Vec<f32> = (0..c_out).map(|_| rnd()).collect();
-            let layer = Packed { w: &wt, bias: &b, kernel_points: &[], c_in, c_out };
-            let s = ConvShape { h, w, k, stride: 1 };
-            for (accumulate, relu) in [(false, false), (true, true), (false, true)] {
-                let old: Vec<f32> = (0..c_out * h * w).map(|_| rnd()).collect();
-                let (mut a, mut r) = (old.clone(), old.clone());
-                conv2d_tiled(&x, s, &layer, &mut a, accumulate, relu, None);
-                conv2d_reference(&x, s, &layer, &mut r, accumulate, relu);
-                for (u, v) in a.iter().zip(r.iter()) {
-                    assert!((u - v).abs() <= 1e-5 * v.abs().max(1.0), "{u} vs {v} ({c_in} {c_out} {h} {w} {k})");
-                }
-            }
-        }
-    }
-}
+crate::nn::conv::conv_kernel_tests!(tiled_f16_grids, Tiled, half::f16, half::f16);
+#[cfg(test)]
+crate::nn::conv::conv_kernel_tests!(tiled_f32, Tiled, f32, f32);

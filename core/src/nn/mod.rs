@@ -4,6 +4,7 @@
 pub mod conv;
 pub mod conv_fast;
 pub mod conv_tiled;
+pub mod dispatch;
 pub mod execute;
 pub mod linear;
 pub mod sparse;

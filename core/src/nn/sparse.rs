@@ -9,8 +9,10 @@
 //! and the result is the dense one (the background is summed in the same order as a cell).
 
 use crate::model::weights::Packed;
-use crate::nn::conv::{conv2d_par, out_size, ConvShape};
+pub use crate::nn::conv::Skip;
+use crate::nn::conv::{out_size, Call, ConvShape};
 use crate::nn::conv_fast::{fused_madd, fuses};
+use crate::nn::dispatch::conv2d_par;
 use crate::num::Elem;
 use crate::par::Fork;
 
@@ -55,45 +57,13 @@ impl Exec<'_> {
     pub const DENSE: Exec<'static> = Exec { fork: None, sparse: false };
 }
 
-/// What a kernel may skip: tiles of output cells that are all inactive get the background.
-#[derive(Clone, Copy)]
-pub struct Skip<'a> {
-    pub mask: &'a [u8],
-    pub bg: &'a [f32],
-}
-
-impl Skip<'_> {
-    /// Whether output cells `at .. at + n` are all inactive.
-    #[inline]
-    pub fn inactive(&self, at: usize, n: usize) -> bool {
-        self.mask.get(at..at + n).is_some_and(|m| m.iter().all(|&v| v == 0))
-    }
-
-    /// Writes the background of channels `co0 .. co0 + nco` into output cells `at .. at + n`
-    /// (`plane` cells a channel).
-    #[inline]
-    pub fn fill(&self, out: &mut [f32], plane: usize, at: usize, n: usize, co0: usize, nco: usize) {
-        for c in co0..co0 + nco {
-            let b = self.bg.get(c).copied().unwrap_or(0.0);
-            if let Some(o) = out.get_mut(c * plane + at..c * plane + at + n) {
-                o.fill(b);
-            }
-        }
-    }
-
-    /// The same skip for the output channels from `c` on (a split conv's second half).
-    pub fn from_channel(self, c: usize) -> Self {
-        Skip { mask: self.mask, bg: self.bg.get(c..).unwrap_or(&[]) }
-    }
-}
-
-/// A conv layer on maps: `dst (+)= conv(src)`, optional ReLU, as [`conv2d_par`]. Sparse, it
+/// A conv layer on maps: `dst (+)= conv(src)`, optional ReLU, as [`conv2d_par`] (on the
+/// kernel `nn::dispatch` picks; [`Skip`] lives in `nn::conv`, re-exported here). Sparse, it
 /// first marks `dst`'s mask (the old marks kept when accumulating) and background, then
 /// computes only tiles that touch the mask (all of them once most cells are active). A map
 /// whose mask or background is shorter than its cells or channels is computed densely and
 /// marked all active (a missing mark reads as active), so a short buffer costs speed, never
 /// correctness.
-#[allow(clippy::too_many_arguments)]
 pub fn conv<I: Elem, T: Elem>(
     src: View<'_, I>,
     s: ConvShape,
@@ -106,7 +76,7 @@ pub fn conv<I: Elem, T: Elem>(
     let cells = out_size(s.h, s.k, s.stride) * out_size(s.w, s.k, s.stride);
     let fits = src.bg.len() >= layer.c_in && dst.bg.len() >= layer.c_out && dst.mask.len() >= cells;
     if !ex.sparse || !fits {
-        conv2d_par(src.x, s, layer, dst.x, accumulate, relu, ex.fork, None);
+        conv2d_par(Call::dense(src.x, s, accumulate, relu), layer, dst.x, ex.fork);
         if ex.sparse {
             dst.mask.fill(1);
         }
@@ -119,7 +89,7 @@ pub fn conv<I: Elem, T: Elem>(
     background(layer, s.k * s.k, src.bg, dst.bg, accumulate, relu, fused);
     // Mostly active: the mask checks would only cost.
     let skip = (active * 4 < cells * 3).then_some(Skip { mask: &*dst.mask, bg: &*dst.bg });
-    conv2d_par(src.x, s, layer, dst.x, accumulate, relu, ex.fork, skip);
+    conv2d_par(Call { skip, ..Call::dense(src.x, s, accumulate, relu) }, layer, dst.x, ex.fork);
 }
 
 /// Marks output cell (oy, ox) when a tap of its window reads a marked input cell (or one past
@@ -235,6 +205,8 @@ pub fn mark_nonzero<I: Elem>(x: &[I], c: usize, cells: usize, mask: &mut [u8]) {
 mod tests {
     extern crate std;
     use super::*;
+    use crate::nn::conv::ConvKernel;
+    use crate::nn::dispatch::Auto;
     use std::vec;
     use std::vec::Vec;
 
@@ -277,7 +249,7 @@ mod tests {
         for (accumulate, relu) in [(false, false), (true, true)] {
             let old = 0.75f32;
             let mut out = vec![old; c_out * h * w];
-            crate::nn::conv::conv2d_reference(&x, s, &layer, &mut out, accumulate, relu);
+            crate::nn::conv::Reference::conv(Call::dense(&x[..], s, accumulate, relu), &layer, &mut out);
             let mut bg = vec![old; c_out];
             background(&layer, 9, &bg_in, &mut bg, accumulate, relu, false);
             for co in 0..c_out {
@@ -285,7 +257,7 @@ mod tests {
             }
             // The fast kernel, fused or not as this build's is (`fuses`), and its background.
             let mut out = vec![old; c_out * h * w];
-            crate::nn::conv_fast::conv2d_fast(&x, s, &layer, &mut out, accumulate, relu, None);
+            crate::nn::conv_fast::Fast::conv(Call::dense(&x[..], s, accumulate, relu), &layer, &mut out);
             let mut bg = vec![old; c_out];
             background(&layer, 9, &bg_in, &mut bg, accumulate, relu, fuses(3, 1));
             for co in 0..c_out {
@@ -318,7 +290,7 @@ mod tests {
             let s = ConvShape { h, w, k: 3, stride };
             let n = c_out * out_size(h, 3, stride) * out_size(w, 3, stride);
             let mut dense = vec![0f32; n];
-            crate::nn::conv::conv2d(&x, s, &layer, &mut dense, false, true);
+            Auto::conv(Call::dense(&x[..], s, false, true), &layer, &mut dense);
             let (mut out, mut m, mut bg) = (vec![f32::NAN; n], vec![0u8; h * w], vec![0f32; c_out]);
             let mut dst = Map { x: &mut out, mask: &mut m, bg: &mut bg };
             let src = View { x: &x, mask: &mask, bg: &bg_in };
@@ -342,7 +314,7 @@ mod tests {
         let layer = Packed { w: &wt, bias: &b, kernel_points: &[], c_in, c_out };
         let s = ConvShape { h, w, k: 3, stride: 1 };
         let mut dense = vec![0f32; c_out * h * w];
-        crate::nn::conv::conv2d(&x, s, &layer, &mut dense, false, false);
+        Auto::conv(Call::dense(&x[..], s, false, false), &layer, &mut dense);
         assert!(dense.iter().any(|v| v.is_nan()));
         let (mut out, mut m, mut bg) = (vec![f32::NAN; c_out * h * w], vec![1u8; h * w], vec![0f32; c_out]);
         let mut dst = Map { x: &mut out, mask: &mut m, bg: &mut bg };
@@ -372,7 +344,7 @@ mod tests {
         let layer = Packed { w: &wt, bias: &b, kernel_points: &[], c_in, c_out };
         let s = ConvShape { h, w, k: 3, stride: 1 };
         let mut dense = vec![0f32; c_out * h * w];
-        crate::nn::conv::conv2d(&x, s, &layer, &mut dense, false, true);
+        Auto::conv(Call::dense(&x[..], s, false, true), &layer, &mut dense);
         let mask = vec![0u8; h * w];
         for (src_bg, dst_bg, dst_cells) in
             [(&ZERO_BG[..1], c_out, h * w), (&ZERO_BG[..], c_out - 1, h * w), (&ZERO_BG[..], c_out, h * w - 1)]
