@@ -10,10 +10,10 @@ use std::hint::black_box;
 use std::time::Instant;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use kpbev_core::model::weights::Packed;
-use kpbev_core::nn::conv::{out_size, Call, ConvKernel, ConvShape, Reference};
-use kpbev_core::nn::conv_tiled::Tiled;
-use kpbev_core::nn::dispatch::{conv2d_par, Auto};
+use kpbev_core::internal::model::weights::Packed;
+use kpbev_core::internal::nn::conv::{out_size, Call, ConvKernel, ConvShape, Reference};
+use kpbev_core::internal::nn::conv_tiled::Tiled;
+use kpbev_core::internal::nn::dispatch::{conv2d_par, Auto};
 
 fn bench(c: &mut Criterion) {
     let peak = kpbev::peak::fma_gflops_one_thread(1.0);

@@ -178,7 +178,7 @@ fn frame_draw(root: &Path, id: u32, dets: &[Detection]) -> Result<FrameDraw, Str
 }
 
 impl FrameDraw {
-    fn scene(&self, grid: kpbev_core::model::config::Grid, model: &str, scale: f32) -> Scene<'_> {
+    fn scene(&self, grid: kpbev_core::internal::model::config::Grid, model: &str, scale: f32) -> Scene<'_> {
         Scene {
             grid,
             points: &self.points,
@@ -325,7 +325,7 @@ pub fn astyx_draw_boxes(root: &Path, id: u32) -> Result<Vec<DrawBox>, String> {
 pub fn predict_frame(
     model: &[u8],
     pts: &[kpbev_core::RadarPoint],
-) -> Result<(kpbev_core::model::config::Grid, Vec<(DrawBox, f32)>), String> {
+) -> Result<(kpbev_core::internal::model::config::Grid, Vec<(DrawBox, f32)>), String> {
     let caps = astyx::CAPACITIES;
     let mut arena = vec![0u8; arena_bytes(model, &caps).map_err(|e| e.to_string())?];
     let mut det = Detector::new(model, &caps, &mut arena).map_err(|e| e.to_string())?;

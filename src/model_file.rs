@@ -5,9 +5,9 @@
 use std::collections::BTreeMap;
 use std::f64::consts::PI;
 
-use kpbev_core::model::config::{Config, GridKind, Preset, Size, FORMAT_VERSION};
-use kpbev_core::model::weights::{for_each_tensor, LayerKind};
-use kpbev_core::model::Plan;
+use kpbev_core::internal::model::config::{Config, GridKind, Preset, Size, FORMAT_VERSION};
+use kpbev_core::internal::model::weights::{for_each_tensor, LayerKind};
+use kpbev_core::plan::Plan;
 use kpbev_core::Error;
 
 use crate::rng::Rng;
@@ -26,7 +26,7 @@ pub type Tensor = (String, Vec<usize>, Vec<f32>);
 pub fn config_json(cfg: &Config) -> String {
     let mut s = String::new();
     // Writing into a String cannot fail.
-    let _ = kpbev_core::model::write_json(cfg, &mut s);
+    let _ = kpbev_core::internal::model::write_json(cfg, &mut s);
     s
 }
 

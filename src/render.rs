@@ -7,8 +7,8 @@
 //! threshold) and a legend with the velocity colour bar. [`contact_sheet`] puts small
 //! versions of several frames on one page.
 
-use kpbev_core::grid::anchors::{anchor_of, cell_of};
-use kpbev_core::model::config::Grid;
+use kpbev_core::internal::grid::anchors::{anchor_of, cell_of};
+use kpbev_core::internal::model::config::Grid;
 use kpbev_core::{Detection, RadarPoint};
 
 use crate::canvas::{text_height, text_width, Canvas, Rgb};

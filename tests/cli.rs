@@ -79,7 +79,7 @@ fn model_new_and_info() {
     // With --slots: every CNN op of the plan, one a line, and the slots it uses.
     let (ok, out, err) = kpbev(&["model", "info", s(&m), "--slots"]);
     assert!(ok, "{err}");
-    let plan = kpbev_core::model::Plan::new(kpbev_core::model::ModelFile::parse(&model).unwrap().config()).unwrap();
+    let plan = kpbev_core::plan::Plan::new(kpbev_core::ModelFile::parse(&model).unwrap().config()).unwrap();
     assert!(out.contains(&format!("cnn ops: {}", plan.ops().len())), "{out}");
     assert!(out.contains("backbone.stem.0 "), "{out}");
     assert!(out.contains("heads.0.cls + heads.0.reg"), "{out}");

@@ -5,7 +5,7 @@ use std::sync::OnceLock;
 
 use kpbev::astyx;
 use kpbev::model_file::{new_random_model, preset_config, Dtype};
-use kpbev_core::point::scratch::Scratch;
+use kpbev_core::internal::point::scratch::Scratch;
 use kpbev_core::{arena_bytes, Capacities, Config, Detection, Detector, GridKind, Pose, Preset, RadarPoint, Size};
 
 #[path = "datasets.rs"]

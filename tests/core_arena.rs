@@ -2,7 +2,7 @@
 //! pinned sizes per preset (growth shows), and the documented formula.
 
 use crate::common::*;
-use kpbev_core::model::plan::{Plan, Slot};
+use kpbev_core::plan::{Plan, Slot};
 use kpbev_core::{arena_bytes, Capacities, Detector, Error};
 
 #[test]
@@ -90,7 +90,7 @@ fn formula(cfg: &kpbev_core::Config, caps: &Capacities, f16: bool) -> usize {
     let scales = cfg.num_scales();
     // Weights: every `.weight` tensor; biases: one per output channel (+ 2 per kernel point).
     let (mut w, mut b) = (0usize, 0usize);
-    kpbev_core::model::for_each_tensor(&Plan::new(cfg).unwrap(), &mut |name, shape| {
+    kpbev_core::internal::model::for_each_tensor(&Plan::new(cfg).unwrap(), &mut |name, shape| {
         let name = name.as_str();
         if name.ends_with(".weight") && !name.ends_with(".bn.weight") {
             w += shape.iter().product::<usize>();

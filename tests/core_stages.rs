@@ -3,11 +3,11 @@
 //! rotated IoU vs vertex enumeration and NMS invariants are unit tests beside the code.)
 
 use kpbev::rng::Rng;
-use kpbev_core::grid::anchors::{build_anchors, cell_of, Anchors};
-use kpbev_core::grid::hash::{slots_for, CellTable};
-use kpbev_core::model::config::Grid;
-use kpbev_core::model::weights::Packed;
-use kpbev_core::point::kpconv::{kpconv_at, Rows};
+use kpbev_core::internal::grid::anchors::{build_anchors, cell_of, Anchors};
+use kpbev_core::internal::grid::hash::{slots_for, CellTable};
+use kpbev_core::internal::model::config::Grid;
+use kpbev_core::internal::model::weights::Packed;
+use kpbev_core::internal::point::kpconv::{kpconv_at, Rows};
 
 #[test]
 fn kpconv_matches_the_double_sum() {

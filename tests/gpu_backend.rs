@@ -6,10 +6,10 @@
 
 use crate::common::*;
 use kpbev::model_file::Dtype;
-use kpbev_core::model::plan::Slot;
-use kpbev_core::model::ModelFile;
-use kpbev_core::nn::conv::{Call, ConvKernel, ConvShape, Reference};
-use kpbev_core::nn::upsample::upsample2;
+use kpbev_core::internal::nn::conv::{Call, ConvKernel, ConvShape, Reference};
+use kpbev_core::internal::nn::upsample::upsample2;
+use kpbev_core::plan::Slot;
+use kpbev_core::ModelFile;
 use kpbev_core::{Detection, Detector, Pose, Preset};
 use kpbev_gpu::plan::{plan, Buf, Op};
 use kpbev_gpu::{GpuError, GpuPrecision, WgpuBackbone};
@@ -206,7 +206,7 @@ fn plan_on_the_cpu_equals_the_detector() {
         for op in &pl.ops {
             match *op {
                 Op::Conv { layer, src, dst, h, w: width, stride, accumulate, relu, .. } => {
-                    let packed = kpbev_core::model::weights::Packed {
+                    let packed = kpbev_core::internal::model::weights::Packed {
                         w: &w[layer.w_off..layer.w_off + layer.c_out * layer.c_in * layer.k * layer.k],
                         bias: &b[layer.b_off..layer.b_off + layer.c_out],
                         kernel_points: &[],

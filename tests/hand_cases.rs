@@ -4,19 +4,19 @@
 
 use std::path::PathBuf;
 
-use kpbev_core::grid::anchors::{build_anchors, Anchors};
-use kpbev_core::grid::hash::{slots_for, CellTable};
-use kpbev_core::grid::neighbors::{IndexBuffers, RadiusIndex};
-use kpbev_core::model::config::Grid;
-use kpbev_core::model::weights::Packed;
-use kpbev_core::nn::conv::{Call, ConvKernel, ConvShape};
-use kpbev_core::nn::dispatch::Auto;
-use kpbev_core::point::kpconv::{kpconv_at, Rows};
-use kpbev_core::post::decode::{decode, DecodeBuffers};
-use kpbev_core::post::iou::{rotated_iou, BevBox};
-use kpbev_core::post::nms::{nms, Candidate};
-use kpbev_core::render::kpbev::{render_kpbev, KpbevBuffers, KpbevLayers};
-use kpbev_core::render::pillars::render_pillars;
+use kpbev_core::internal::grid::anchors::{build_anchors, Anchors};
+use kpbev_core::internal::grid::hash::{slots_for, CellTable};
+use kpbev_core::internal::grid::neighbors::{IndexBuffers, RadiusIndex};
+use kpbev_core::internal::model::config::Grid;
+use kpbev_core::internal::model::weights::Packed;
+use kpbev_core::internal::nn::conv::{Call, ConvKernel, ConvShape};
+use kpbev_core::internal::nn::dispatch::Auto;
+use kpbev_core::internal::point::kpconv::{kpconv_at, Rows};
+use kpbev_core::internal::post::decode::{decode, DecodeBuffers};
+use kpbev_core::internal::post::iou::{rotated_iou, BevBox};
+use kpbev_core::internal::post::nms::{nms, Candidate};
+use kpbev_core::internal::render::kpbev::{render_kpbev, KpbevBuffers, KpbevLayers};
+use kpbev_core::internal::render::pillars::render_pillars;
 use kpbev_core::{Config, Detection, FrameStats, GridKind, Preset, Size};
 use serde_json::Value;
 

@@ -37,7 +37,7 @@ fn every_released_version_loads() {
     // format has not drifted. Its kernel points are the table before it was read from
     // `data/kernel-points-2d.json` (points 11-14 of K = 15 differed): files keep the points they
     // were made with, so the comparison takes them from the fixture.
-    let fixture = kpbev_core::model::safetensors::SafeTensors::parse(FIXTURE_V1).unwrap();
+    let fixture = kpbev_core::internal::model::safetensors::SafeTensors::parse(FIXTURE_V1).unwrap();
     let mut tensors = random_model(&tiny_config(), 7).unwrap();
     let mut replaced = 0;
     for (name, _, values) in tensors.iter_mut().filter(|t| t.0.ends_with(".kernel_points")) {

@@ -5,11 +5,11 @@
 use proptest::prelude::*;
 
 use crate::common::*;
-use kpbev_core::grid::anchors::{build_anchors, cell_of, Anchors};
-use kpbev_core::grid::hash::{slots_for, CellTable};
-use kpbev_core::model::config::Grid;
-use kpbev_core::post::iou::{rotated_iou, BevBox};
-use kpbev_core::post::nms::{nms, sort_candidates, Candidate};
+use kpbev_core::internal::grid::anchors::{build_anchors, cell_of, Anchors};
+use kpbev_core::internal::grid::hash::{slots_for, CellTable};
+use kpbev_core::internal::model::config::Grid;
+use kpbev_core::internal::post::iou::{rotated_iou, BevBox};
+use kpbev_core::internal::post::nms::{nms, sort_candidates, Candidate};
 use kpbev_core::Pose;
 
 fn bev() -> impl Strategy<Value = BevBox> {

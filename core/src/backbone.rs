@@ -13,7 +13,9 @@ use crate::model::config::{Config, MAX_SCALES};
 /// the model's storage precision.
 #[derive(Clone, Copy)]
 pub enum Grids<'g> {
+    /// An f32 model's grids.
     F32([&'g [f32]; MAX_SCALES]),
+    /// An f16 model's grids.
     F16([&'g [f16]; MAX_SCALES]),
 }
 

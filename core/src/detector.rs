@@ -43,7 +43,9 @@ pub trait Clock: Sync {
 /// Storage precision of a detector, from the model file's weight dtype.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Precision {
+    /// f32 weights, grids and point features.
     F32,
+    /// f16 storage, f32 accumulation (`docs/precision.md`).
     F16,
 }
 

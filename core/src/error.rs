@@ -160,25 +160,65 @@ pub enum InputFault {
 pub enum Error {
     /// The model file is malformed: `tensor` names the tensor (or config field)
     /// at fault. Nothing was created; an existing detector is untouched.
-    InvalidModel { fault: ModelFault, tensor: Name },
+    InvalidModel {
+        /// What is wrong.
+        fault: ModelFault,
+        /// The tensor or config field.
+        tensor: Name,
+    },
     /// The file is well-formed but asks for something this build does not run
     /// (a format version, preset layout, dtype mix or size beyond the core's limits).
     /// Nothing was created.
-    UnsupportedModel { what: Name },
+    UnsupportedModel {
+        /// What this build does not run.
+        what: Name,
+    },
     /// The arena is shorter than `arena_bytes(..)`. Nothing was created.
-    ArenaTooSmall { needed: usize, given: usize },
+    ArenaTooSmall {
+        /// Bytes `arena_bytes` asks for.
+        needed: usize,
+        /// Bytes given.
+        given: usize,
+    },
     /// A request exceeds a capacity fixed at init. For `push_sweep` the sweep is
     /// rejected and the detector is unchanged.
-    CapacityExceeded { capacity: Capacity, limit: u64, requested: u64 },
+    CapacityExceeded {
+        /// Which capacity.
+        capacity: Capacity,
+        /// Its limit.
+        limit: u64,
+        /// What the call asked for.
+        requested: u64,
+    },
     /// A pose is NaN, infinite or not a unit quaternion. The call changed nothing.
-    InvalidInput { fault: InputFault },
+    InvalidInput {
+        /// Which input.
+        fault: InputFault,
+    },
     /// `sensor_id >= max_sensors`. The sweep is rejected; nothing changed.
-    UnknownSensor { sensor_id: u32, max_sensors: u32 },
+    UnknownSensor {
+        /// The id given.
+        sensor_id: u32,
+        /// The detector's `max_sensors`.
+        max_sensors: u32,
+    },
     /// The sweep is older than that sensor's newest sweep. Nothing changed.
-    OutOfOrder { sensor_id: u32, timestamp_us: u64, newest_us: u64 },
+    OutOfOrder {
+        /// The sensor.
+        sensor_id: u32,
+        /// The rejected sweep's time.
+        timestamp_us: u64,
+        /// That sensor's newest stored sweep's time.
+        newest_us: u64,
+    },
     /// The output slice of `detect` is shorter than `max_detections`.
     /// Nothing was computed; the sweeps are kept.
-    OutputTooSmall { needed: usize, given: usize },
+    OutputTooSmall {
+        /// Boxes the slice must hold (`max_detections`).
+        needed: usize,
+        /// Boxes it holds.
+        given: usize,
+    },
     /// The requested backend (e.g. a GPU adapter) is not available. Nothing was
     /// created, or the detector still runs on its previous backend.
     BackendUnavailable,
@@ -188,7 +228,10 @@ pub enum Error {
     /// changed nothing it could not finish: a failed `new` created nothing; after a failed
     /// `detect` the sweeps are kept, but the detector's answers are not to be trusted until
     /// it is built again.
-    Internal { what: &'static str },
+    Internal {
+        /// The invariant that failed.
+        what: &'static str,
+    },
 }
 
 impl Error {

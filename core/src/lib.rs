@@ -20,28 +20,104 @@
 //! `nn` → `post`, called in order by [`Detector`].
 #![no_std]
 #![forbid(unsafe_code)]
-#![allow(missing_docs)]
+#![deny(missing_docs)]
+#![warn(unreachable_pub)]
 
-pub mod arena;
-pub mod backbone;
-pub mod detector;
-pub mod error;
-pub mod frame;
-pub mod grid;
-pub mod model;
-pub mod nn;
-pub mod num;
-pub mod par;
-pub mod point;
-pub mod post;
-pub mod render;
-pub mod stats;
+#[allow(missing_docs)] // internal (see `internal` below): documented where it helps
+mod arena;
+mod backbone;
+mod detector;
+mod error;
+mod frame;
+#[allow(missing_docs)] // internal (see `internal` below): documented where it helps
+mod grid;
+mod model;
+#[allow(missing_docs)] // internal (see `internal` below): documented where it helps
+mod nn;
+#[allow(missing_docs)] // internal (see `internal` below): documented where it helps
+mod num;
+mod par;
+#[allow(missing_docs)] // internal (see `internal` below): documented where it helps
+mod point;
+mod post;
+#[allow(missing_docs)] // internal (see `internal` below): documented where it helps
+mod render;
+mod stats;
 
 pub use backbone::{Backbone, Grids};
 pub use detector::arena_bytes;
 pub use detector::{Capacities, Clock, Detection, Detector, Precision, RadarPoint};
-pub use error::{Capacity, Error, InputFault, ModelFault, Name};
+pub use error::{Capacity, Error, InputFault, ModelFault, Name, MAX_NAME_BYTES};
 pub use frame::pose::Pose;
-pub use model::config::{Block, Config, GridKind, Preset, Renderer, Size};
+pub use model::config::{Block, Config, Grid, GridKind, Group, Preprocess, Preset, Renderer, Size};
+pub use model::{ModelFile, WeightDtype, WeightSizes};
 pub use par::Fork;
 pub use stats::{FrameStats, StageTimes};
+
+/// The network's plan (`docs/architecture.md`): its layers and its CNN as ops over named
+/// slots, built from a [`Config`]. What another [`Backbone`] reads to run the CNN.
+pub mod plan {
+    pub use crate::model::plan::*;
+}
+
+/// The stages, kernels and buffers behind the API, for the project's own benches, tests,
+/// host tools and backends. Not a stable API: anything here may change in any release.
+#[doc(hidden)]
+pub mod internal {
+    #[allow(missing_docs)]
+    pub mod arena {
+        pub use crate::arena::*;
+    }
+    #[allow(missing_docs)]
+    pub mod backbone {
+        pub use crate::backbone::*;
+    }
+    #[allow(missing_docs)]
+    pub mod detector {
+        pub use crate::detector::*;
+    }
+    #[allow(missing_docs)]
+    pub mod error {
+        pub use crate::error::*;
+    }
+    #[allow(missing_docs)]
+    pub mod frame {
+        pub use crate::frame::*;
+    }
+    #[allow(missing_docs)]
+    pub mod grid {
+        pub use crate::grid::*;
+    }
+    #[allow(missing_docs)]
+    pub mod model {
+        pub use crate::model::*;
+    }
+    #[allow(missing_docs)]
+    pub mod nn {
+        pub use crate::nn::*;
+    }
+    #[allow(missing_docs)]
+    pub mod num {
+        pub use crate::num::*;
+    }
+    #[allow(missing_docs)]
+    pub mod par {
+        pub use crate::par::*;
+    }
+    #[allow(missing_docs)]
+    pub mod point {
+        pub use crate::point::*;
+    }
+    #[allow(missing_docs)]
+    pub mod post {
+        pub use crate::post::*;
+    }
+    #[allow(missing_docs)]
+    pub mod render {
+        pub use crate::render::*;
+    }
+    #[allow(missing_docs)]
+    pub mod stats {
+        pub use crate::stats::*;
+    }
+}

@@ -5,8 +5,9 @@ use crate::model::config::MAX_SCALES;
 /// Counts of the last frame. Every drop and truncation the core makes is counted here.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct FrameStats {
-    /// Sweeps inside the time window of the frame, and stored sweeps left out as too old or too new.
+    /// Sweeps inside the time window of the frame.
     pub sweeps_used: u32,
+    /// Stored sweeps left out as too old or too new.
     pub sweeps_outside_window: u32,
     /// Points of the used sweeps, before any drop.
     pub points_in: u32,
@@ -32,11 +33,18 @@ pub struct FrameStats {
 /// all zero without a clock.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct StageTimes {
+    /// Gathering the sweeps into the frame (poses, Δt, crop).
     pub aggregation_ns: u64,
+    /// The KPConv preprocessing (0 without it).
     pub preprocessing_ns: u64,
+    /// Anchors and renderer, per scale.
     pub rendering_ns: [u64; MAX_SCALES],
+    /// Backbone and FPN (or the whole plugged-in backbone).
     pub backbone_ns: u64,
+    /// The detection heads (0 with a plugged-in backbone).
     pub heads_ns: u64,
+    /// Decoding and NMS.
     pub nms_ns: u64,
+    /// The whole `detect`.
     pub total_ns: u64,
 }

@@ -20,7 +20,7 @@ use core::ffi::{c_char, c_void};
 use core::mem::{align_of, offset_of, size_of};
 use core::ptr::{self, addr_of, addr_of_mut};
 
-use kpbev_core::model::config::MAX_CLASSES;
+use kpbev_core::internal::model::config::MAX_CLASSES;
 use kpbev_core::{Capacities, Clock, Config, Detector};
 
 use crate::status::kpbev_status::{self, *};

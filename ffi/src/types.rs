@@ -4,7 +4,7 @@
 
 use core::ffi::c_char;
 
-use kpbev_core::model::config::{MAX_CLASSES, MAX_DETECTIONS_LIMIT, MAX_SCALES};
+use kpbev_core::internal::model::config::{MAX_CLASSES, MAX_DETECTIONS_LIMIT, MAX_SCALES};
 use kpbev_core::{Capacities, Config, Detection, FrameStats, Pose, Precision, RadarPoint, Renderer, StageTimes};
 
 /// Bytes of every fixed name buffer: room for the longest name (63 bytes, the core's
@@ -18,7 +18,7 @@ pub const KPBEV_MAX_CLASSES: usize = 16;
 pub const KPBEV_MAX_DETECTIONS: u32 = 500;
 
 // Every name the core holds fits, NUL-terminated.
-const _: () = assert!(KPBEV_NAME_CAPACITY > kpbev_core::error::MAX_NAME_BYTES);
+const _: () = assert!(KPBEV_NAME_CAPACITY > kpbev_core::MAX_NAME_BYTES);
 const _: () = assert!(KPBEV_MAX_SCALES == MAX_SCALES);
 const _: () = assert!(KPBEV_MAX_CLASSES == MAX_CLASSES);
 const _: () = assert!(KPBEV_MAX_DETECTIONS == MAX_DETECTIONS_LIMIT);

@@ -56,7 +56,7 @@ fn version_constants_match_the_crate() {
     assert_eq!(KPBEV_VERSION_MAJOR.to_string(), env!("CARGO_PKG_VERSION_MAJOR"));
     assert_eq!(KPBEV_VERSION_MINOR.to_string(), env!("CARGO_PKG_VERSION_MINOR"));
     assert_eq!(KPBEV_VERSION_PATCH.to_string(), env!("CARGO_PKG_VERSION_PATCH"));
-    assert_eq!(KPBEV_MAX_SCALES, kpbev_core::model::config::MAX_SCALES);
-    assert_eq!(KPBEV_MAX_CLASSES, kpbev_core::model::config::MAX_CLASSES);
-    assert_eq!(KPBEV_MAX_DETECTIONS, kpbev_core::model::config::MAX_DETECTIONS_LIMIT);
+    assert_eq!(KPBEV_MAX_SCALES, kpbev_core::internal::model::config::MAX_SCALES);
+    assert_eq!(KPBEV_MAX_CLASSES, kpbev_core::internal::model::config::MAX_CLASSES);
+    assert_eq!(KPBEV_MAX_DETECTIONS, kpbev_core::internal::model::config::MAX_DETECTIONS_LIMIT);
 }

@@ -8,14 +8,14 @@ use std::sync::{mpsc, Arc, Mutex};
 use std::time::Instant;
 
 use half::f16;
-use kpbev_core::model::{ModelFile, WeightDtype};
+use kpbev_core::internal::model::{ModelFile, WeightDtype};
 use kpbev_core::{Backbone, Config, Grids};
 use wgpu::util::DeviceExt;
 
 use crate::adapter::{self, Gpu};
 use crate::error::GpuError;
 use crate::plan::{plan, Buf, Op, Plan};
-use kpbev_core::model::plan::Slot;
+use kpbev_core::plan::Slot;
 
 /// Bytes between two ops' parameter blocks (`min_uniform_buffer_offset_alignment` default).
 const PARAM_STRIDE: u64 = 256;
@@ -501,8 +501,8 @@ fn op_params(op: &Op, max_groups: u32) -> Result<(Option<[u32; 16]>, [u32; 2]), 
         |n: usize| GpuError::Device(format!("{n} workgroups exceed the adapter's {max_groups} per dimension"));
     match *op {
         Op::Conv { layer, src, dst, h, w, stride, accumulate, relu, .. } => {
-            let oh = kpbev_core::nn::conv::out_size(h, layer.k, stride);
-            let ow = kpbev_core::nn::conv::out_size(w, layer.k, stride);
+            let oh = kpbev_core::internal::nn::conv::out_size(h, layer.k, stride);
+            let ow = kpbev_core::internal::nn::conv::out_size(w, layer.k, stride);
             let tiles_x = ow.div_ceil(TILE);
             let groups = tiles_x * oh.div_ceil(TILE);
             let chans = layer.c_out.div_ceil(CO);

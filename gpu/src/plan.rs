@@ -1,9 +1,9 @@
 //! The CNN of a config (backbone, FPN, heads; SPEC 6) as GPU operations over buffers: a
-//! reading of the core's plan (`kpbev_core::model::Plan`), which alone spells out the network.
+//! reading of the core's plan (`kpbev_core::plan::Plan`), which alone spells out the network.
 //! Each core op becomes a dispatch or a copy on the buffer of its slot; the multi-scale grid
 //! concatenations become uploads into the tails of the stage outputs.
 
-use kpbev_core::model::plan::{Input, Op as CoreOp, Plan as CorePlan, Slot, SLOTS};
+use kpbev_core::plan::{Input, Op as CoreOp, Plan as CorePlan, Slot, SLOTS};
 use kpbev_core::{Config, Error};
 
 /// An activation buffer (f32) of the plan: the rendered grid of scale 0, or a core slot.
@@ -121,7 +121,7 @@ fn at(buf: Buf, off: usize) -> At {
 pub fn plan(cfg: &Config) -> Result<Plan, Error> {
     let core = CorePlan::new(cfg)?;
     let mut sizes = [1usize; BUFFERS];
-    let (h0, w0) = kpbev_core::model::plan::dims(cfg, 0);
+    let (h0, w0) = kpbev_core::plan::dims(cfg, 0);
     let grid0 = cfg.render_channels as usize * h0 * w0;
     sizes[Buf::Grid0.index()] = grid0.max(1);
     for slot in Slot::ALL {

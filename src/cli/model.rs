@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::{Subcommand, ValueEnum};
 use kpbev::model_file::{config_json, new_random_model, preset_config, Dtype};
-use kpbev_core::model::plan::{Op, Plan, Slot};
+use kpbev_core::plan::{Op, Plan, Slot};
 use kpbev_core::{arena_bytes, Capacities, Detector, GridKind, Preset, Size};
 
 use super::{read, write, Ctx};
@@ -111,7 +111,8 @@ fn info(a: InfoArgs, ctx: &Ctx) -> Result<()> {
         max_detections: 500,
     };
     let need = arena_bytes(&bytes, &caps).with_context(|| file.display().to_string())?;
-    let st = kpbev_core::model::safetensors::SafeTensors::parse(&bytes).with_context(|| file.display().to_string())?;
+    let st = kpbev_core::internal::model::safetensors::SafeTensors::parse(&bytes)
+        .with_context(|| file.display().to_string())?;
     let mut arena = vec![0u8; need];
     let det = Detector::new(&bytes, &caps, &mut arena).with_context(|| file.display().to_string())?;
     let mut out = ctx.out();

@@ -3,7 +3,9 @@
 /// Rigid transform child → parent: translation (m) and unit quaternion `[w, x, y, z]`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Pose {
+    /// Translation `[x, y, z]` (m).
     pub translation: [f64; 3],
+    /// Unit quaternion `[w, x, y, z]`.
     pub rotation: [f64; 4],
 }
 
@@ -41,6 +43,7 @@ impl Pose {
 /// A rigid transform as a 3×4 matrix (rows of `[R | t]`).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Mat34 {
+    /// Rows of `[R | t]`.
     pub m: [[f64; 4]; 3],
 }
 

@@ -14,25 +14,37 @@ pub const POINT_FLOATS: usize = 4;
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 #[repr(C)]
 pub struct RadarPoint {
+    /// Position x (m, sensor frame).
     pub x: f32,
+    /// Position y (m, sensor frame).
     pub y: f32,
+    /// Ego-motion compensated radial velocity (m/s, positive = receding).
     pub v_r: f32,
+    /// Radar cross-section (dBsm or the sensor's magnitude).
     pub rcs: f32,
 }
 
 /// The rings of all sensors, borrowed from the arena.
 pub struct SweepStore<'b> {
+    /// Per ring slot: timestamp, point count and both poses (`META_WORDS` words).
     pub meta: &'b mut [u64],
+    /// Per sensor: its ring's state (`SENSOR_WORDS` words).
     pub sensors: &'b mut [u64],
+    /// Per ring slot: `per_sweep` points of `POINT_FLOATS` values.
     pub points: &'b mut [f32],
+    /// Sweeps kept per sensor.
     pub rings: usize,
+    /// Most points a sweep holds.
     pub per_sweep: usize,
 }
 
 /// One stored sweep.
 pub struct SweepView<'s> {
+    /// When it was taken.
     pub timestamp_us: u64,
+    /// The sensor's mounting.
     pub sensor_to_ego: Pose,
+    /// The ego pose at `timestamp_us`.
     pub ego_to_world: Pose,
     /// `n × [x, y, v_r, rcs]` in the sensor frame.
     pub points: &'s [f32],

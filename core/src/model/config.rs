@@ -48,9 +48,13 @@ pub enum Block {
 /// The grid extent and base cell (SPEC 2).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Grid {
+    /// Extent along x (m, ego frame): `x_min .. x_max`.
     pub x_min: f32,
+    /// See `x_min`.
     pub x_max: f32,
+    /// Extent along y (m): `y_min .. y_max`.
     pub y_min: f32,
+    /// See `y_min`.
     pub y_max: f32,
     /// Base cell size `s0` in metres.
     pub cell: f32,
@@ -78,7 +82,9 @@ fn cells(extent: f32, cell: f32) -> usize {
 /// The optional KPConv preprocessing (SPEC 4).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Preprocess {
+    /// KPConv layers (3 in the paper).
     pub layers: u32,
+    /// Output channels of each (64).
     pub channels: u32,
     /// Neighbourhood radius ρ (m).
     pub rho: f32,
@@ -89,66 +95,101 @@ pub struct Preprocess {
 /// One head: a contiguous range of class ids.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Group {
+    /// The first class id of the head.
     pub first_class: u32,
+    /// Its classes: `first_class .. first_class + num_classes`.
     pub num_classes: u32,
     /// Regression statistics: target = (raw − mean) / std was trained; decode undoes it.
     pub reg_mean: [f32; REG_OUTPUTS],
+    /// See `reg_mean`.
     pub reg_std: [f32; REG_OUTPUTS],
 }
 
 /// Everything the model file says about the network, parsed and validated.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Config {
+    /// The preset's name (SPEC 10), e.g. `kppillarsbev-ms`.
     pub preset: Name,
+    /// Extent and base cell.
     pub grid: Grid,
     /// 1 (single-scale) or 4 (multi-scale).
     pub scales: u32,
+    /// PointPillars or KPBEV.
     pub renderer: Renderer,
     /// Channels of every renderer output (64 in the paper).
     pub render_channels: u32,
     /// KPBEV radius ρ_0 and kernel influence ρ_k,0 at scale 0; scale i uses 2^i times both.
     pub kpbev_rho: f32,
+    /// See `kpbev_rho`.
     pub kpbev_rho_k: f32,
+    /// The KPConv preprocessing, if any.
     pub preprocess: Option<Preprocess>,
     /// Kernel points K of every KPConv.
     pub kernel_points: u32,
     /// Neighbour cap of every radius search: the nearest ones, ties by lower index.
     pub max_neighbors: u32,
+    /// Normalisation of the raw point features `(x, y, RCS, v_r, Δt)`: `(f − mean) / std`.
     pub feature_mean: [f32; RAW_FEATURES],
+    /// See `feature_mean`.
     pub feature_std: [f32; RAW_FEATURES],
     /// Sweeps older than `t_ref − max_age_us` or newer than `t_ref + max_lead_us` are left out.
     pub max_age_us: u64,
+    /// See `max_age_us`.
     pub max_lead_us: u64,
+    /// BatchNorm's ε (folded at init).
     pub bn_eps: f32,
+    /// Basic or bottleneck residual blocks.
     pub block: Block,
+    /// 3×3 convs of the stem at scale 0.
     pub stem_convs: u32,
+    /// Their output channels.
     pub stem_channels: u32,
+    /// Residual blocks of each stage.
     pub stage_blocks: [u32; STAGES],
+    /// Inner width of each stage's blocks (a bottleneck's output is 4×).
     pub stage_widths: [u32; STAGES],
+    /// Channels of every FPN level.
     pub fpn_channels: u32,
     /// log2 of the head stride in base cells (1..=4; 2 = 4·s0).
     pub head_stride_log2: u32,
+    /// Channels of each head's tower convs.
     pub head_channels: u32,
+    /// 3×3 convs in each head's tower.
     pub head_convs: u32,
+    /// Heads (class groups) in use: `groups[..num_groups]`.
     pub num_groups: u32,
+    /// The heads.
     pub groups: [Group; MAX_GROUPS],
+    /// Classes in use: `class_names[..num_classes]`.
     pub num_classes: u32,
+    /// The class names, by id.
     pub class_names: [Name; MAX_CLASSES],
+    /// Candidates need `sigmoid(logit) ≥ score_threshold` (SPEC 7).
     pub score_threshold: f32,
+    /// NMS drops a box overlapping a better one of its class by more than this BEV IoU.
     pub nms_iou: f32,
+    /// Candidates kept for decoding and NMS, best first.
     pub pre_nms_top_k: u32,
 }
 
 /// The eight systems of SPEC 10.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Preset {
+    /// PointPillars renderer, one scale.
     PointPillarsSs,
+    /// PointPillars renderer, four scales.
     PointPillarsMs,
+    /// KPConv preprocessing + PointPillars, one scale.
     KpPillarsSs,
+    /// KPConv preprocessing + PointPillars, four scales.
     KpPillarsMs,
+    /// KPBEV renderer, one scale.
     KpbevSs,
+    /// KPBEV renderer, four scales.
     KpbevMs,
+    /// KPConv preprocessing + KPBEV, one scale.
     KpPillarsBevSs,
+    /// KPConv preprocessing + KPBEV, four scales (the paper's best).
     KpPillarsBevMs,
 }
 

@@ -3,8 +3,10 @@
 pub mod config;
 pub(crate) mod config_json;
 pub mod file;
+#[allow(missing_docs)] // internal readers of the file format
 pub mod json;
 pub mod plan;
+#[allow(missing_docs)]
 pub mod safetensors;
 pub mod weights;
 

@@ -23,6 +23,8 @@ pub const MAX_LAYERS: usize = 160;
 pub const MAX_OPS: usize = 160;
 
 /// What a layer is.
+// The fields are named in each variant's doc.
+#[allow(missing_docs)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum LayerKind {
     /// `k`×`k` conv (no bias) → BatchNorm, folded; stride 1 or 2, padding `k/2`.
@@ -36,6 +38,8 @@ pub enum LayerKind {
 }
 
 /// Which layer of the network, by the names of the paper's stages (and of the model file).
+// The fields are named in each variant's doc.
+#[allow(missing_docs)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Part {
     /// `preprocess.{layer}`: a KPConv layer of the point preprocessing (SPEC 3).
@@ -289,11 +293,13 @@ pub struct ConvOp {
     pub c_in: usize,
     /// Output channels (of all `layers`).
     pub c_out: usize,
-    /// Input rows and columns.
+    /// Input rows.
     pub h: usize,
+    /// Input columns.
     pub w: usize,
-    /// Window side (1 or 3) and stride (1 or 2); padding `k/2`.
+    /// Window side (1 or 3); padding `k/2`.
     pub k: usize,
+    /// Stride (1 or 2).
     pub stride: usize,
     /// Output cells (`out_h · out_w`).
     pub out_cells: usize,
@@ -304,6 +310,8 @@ pub struct ConvOp {
 }
 
 /// One CNN operation.
+// The fields are named in each variant's doc.
+#[allow(missing_docs)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Op {
     /// A conv.

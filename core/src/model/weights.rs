@@ -70,7 +70,9 @@ pub fn weight_sizes(plan: &Plan) -> Result<WeightSizes, Error> {
 /// Weight precision of a model file (all `*.weight` tensors agree).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum WeightDtype {
+    /// f32 weights.
     F32,
+    /// f16 weights (the detector then stores its grids and point features as f16 too).
     F16,
 }
 
@@ -198,10 +200,15 @@ pub fn pack<T: Elem>(cfg: &Config, plan: &Plan, st: &SafeTensors<'_>, w: &mut [T
 /// classification + regression conv).
 #[derive(Clone, Copy)]
 pub struct Packed<'w, T> {
+    /// Folded weights in the file's layout.
     pub w: &'w [T],
+    /// Folded bias, one per output channel.
     pub bias: &'w [f32],
+    /// A KPConv's kernel points `[K, 2]` (empty for the others).
     pub kernel_points: &'w [f32],
+    /// Input channels.
     pub c_in: usize,
+    /// Output channels.
     pub c_out: usize,
 }
 

@@ -263,17 +263,17 @@ pub(crate) mod suite {
 
     /// The tolerance of a kernel that is not [`ConvKernel::exact`]: `|got − want| ≤ TOLERANCE ·
     /// max(|want|, 1)` (the fused multiply-adds round once where the reference rounds twice).
-    pub const TOLERANCE: f32 = 1e-5;
+    pub(crate) const TOLERANCE: f32 = 1e-5;
 
     /// `(c_in, c_out, h, w, k, stride)`.
-    pub type Shape = (usize, usize, usize, usize, usize, usize);
+    pub(crate) type Shape = (usize, usize, usize, usize, usize, usize);
 
     /// The convs of the presets (`Config::preset`: 64 render channels, stems of 32, bottleneck
     /// stages of widths 24 .. 96 with 4× outputs, compact basic stages 32 .. 96, multi-scale
     /// stage inputs with the next grid's 64 channels appended, FPN of 128 or 64, heads of 96 or
     /// 64 and the classification + regression conv of `classes + 6`), on maps of a few tiles
     /// with interior and edge tiles, then the edges of the tilings.
-    pub const SHAPES: &[Shape] = &[
+    pub(crate) const SHAPES: &[Shape] = &[
         (64, 32, 12, 37, 3, 1),  // stem conv 0 (the rendered grid, f16 in f16 models)
         (32, 32, 11, 21, 3, 1),  // stem conv 1
         (32, 96, 12, 37, 1, 2),  // stage 0 downsample (1×1, stride 2)
@@ -310,7 +310,7 @@ pub(crate) mod suite {
     ];
 
     /// Pseudo-random values in [−0.5, 0.5) from `seed` (an LCG: the same values every run).
-    pub fn uniform(seed: u32) -> impl FnMut() -> f32 {
+    pub(crate) fn uniform(seed: u32) -> impl FnMut() -> f32 {
         let mut s = seed;
         move || {
             s = s.wrapping_mul(1664525).wrapping_add(1013904223);
@@ -319,7 +319,7 @@ pub(crate) mod suite {
     }
 
     /// Whether a kernel's `got` passes for the reference's `want`.
-    pub fn agrees(got: f32, want: f32, exact: bool) -> bool {
+    pub(crate) fn agrees(got: f32, want: f32, exact: bool) -> bool {
         if exact {
             got.to_bits() == want.to_bits()
         } else {
@@ -328,7 +328,7 @@ pub(crate) mod suite {
     }
 
     /// One shape's input (in `I`), weights (in `T`) and biases.
-    pub struct Case<I, T> {
+    pub(crate) struct Case<I, T> {
         pub s: ConvShape,
         pub x: Vec<I>,
         pub w: Vec<T>,
@@ -338,16 +338,16 @@ pub(crate) mod suite {
     }
 
     impl<I: Elem, T: Elem> Case<I, T> {
-        pub fn new(&(c_in, c_out, h, w, k, stride): &Shape, rnd: &mut impl FnMut() -> f32) -> Self {
+        pub(crate) fn new(&(c_in, c_out, h, w, k, stride): &Shape, rnd: &mut impl FnMut() -> f32) -> Self {
             let x = (0..c_in * h * w).map(|_| I::from_f32(rnd())).collect();
             let wt = (0..c_out * c_in * k * k).map(|_| T::from_f32(rnd())).collect();
             let b = (0..c_out).map(|_| rnd()).collect();
             Case { s: ConvShape { h, w, k, stride }, x, w: wt, b, c_in, c_out }
         }
-        pub fn layer(&self) -> Packed<'_, T> {
+        pub(crate) fn layer(&self) -> Packed<'_, T> {
             Packed { w: &self.w, bias: &self.b, kernel_points: &[], c_in: self.c_in, c_out: self.c_out }
         }
-        pub fn out_len(&self) -> usize {
+        pub(crate) fn out_len(&self) -> usize {
             self.c_out * self.s.out_cells()
         }
     }
@@ -356,7 +356,7 @@ pub(crate) mod suite {
 
     /// `K` equals the reference on every shape it supports (bits where exact), in every mode
     /// (overwrite / accumulate × ReLU or not); on the others it writes nothing and says so.
-    pub fn matches_the_reference<K: ConvKernel<I>, I: Elem, T: Elem>() {
+    pub(crate) fn matches_the_reference<K: ConvKernel<I>, I: Elem, T: Elem>() {
         let mut rnd = uniform(5);
         let mut ran = 0;
         for shape in SHAPES {
@@ -390,7 +390,7 @@ pub(crate) mod suite {
     /// With a skip, every cell the mask marks is the reference's, every other one the
     /// reference's or the background; an all-background mask gives the background everywhere
     /// (a kernel that does not skip: the reference's result).
-    pub fn skips_only_background_tiles<K: ConvKernel<I>, I: Elem, T: Elem>() {
+    pub(crate) fn skips_only_background_tiles<K: ConvKernel<I>, I: Elem, T: Elem>() {
         let mut rnd = uniform(9);
         for shape in SHAPES {
             let case = Case::<I, T>::new(shape, &mut rnd);
@@ -432,7 +432,7 @@ pub(crate) mod suite {
     }
 
     /// Inputs, weights, biases, outputs and masks shorter than the shape says: no panic.
-    pub fn short_buffers_never_panic<K: ConvKernel<I>, I: Elem, T: Elem>() {
+    pub(crate) fn short_buffers_never_panic<K: ConvKernel<I>, I: Elem, T: Elem>() {
         let mut rnd = uniform(13);
         for shape in SHAPES.iter().skip(14) {
             let case = Case::<I, T>::new(shape, &mut rnd);

@@ -17,13 +17,15 @@ use crate::stats::FrameStats;
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Detection {
-    /// Box centre (m).
+    /// Box centre x (m).
     pub x: f32,
+    /// Box centre y (m).
     pub y: f32,
     /// Heading (rad, counter-clockwise from +x, in (−π, π]).
     pub yaw: f32,
-    /// Extent along the heading and across it (m).
+    /// Extent along the heading (m).
     pub length: f32,
+    /// Extent across the heading (m).
     pub width: f32,
     /// Sigmoid confidence in [score_threshold, 1].
     pub score: f32,
