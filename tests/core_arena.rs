@@ -51,6 +51,13 @@ fn pinned_sizes() {
     assert!(ok, "arena sizes changed; new table:\n{report}");
 }
 
+/// The detector value holds the network's plan in fixed lists (docs/safety.md, "Stack").
+#[test]
+fn the_detector_value_is_small() {
+    let size = std::mem::size_of::<Detector<'static>>();
+    assert!(size <= 26 * 1024, "Detector is {size} bytes");
+}
+
 #[test]
 fn capacities_change_the_size_monotonically() {
     let (_, model) = &reduced_models()[5];
