@@ -15,9 +15,13 @@
 //! - Every loop is bounded by a capacity; the same inputs give bit-identical outputs on the same
 //!   build, whatever the arena's address.
 //!
-//! `SPEC.md` (shared with the project) is the definition of what is computed; the modules are
-//! named after its stages and follow the data flow: `frame` → `grid` → `point` → `render` →
-//! `nn` → `post`, called in order by [`Detector`].
+//! - A broken internal invariant (a bug of the core, never of the input) stops a debug build at
+//!   a `debug_assert!` and is [`Error::Internal`] in release where the call returns a `Result`.
+//!
+//! `SPEC.md` (shared with the project) is the definition of what is computed; the network's
+//! shape is written once, in its [`plan`], which every stage reads (`docs/architecture.md`).
+//! The (private) modules are named after SPEC's stages and follow the data flow: `frame` →
+//! `grid` → `point` → `render` → `nn` → `post`, called in order by [`Detector`].
 #![no_std]
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]

@@ -124,7 +124,7 @@ fn indexed(base: &str, i: usize, field: &str) -> Name {
 
 impl Config {
     /// Reads the config from the `kpbev.config` JSON object (see `docs/model-format.md`):
-    /// [`parse`]. Defined here, not in `config.rs`, so that the config does not import its
+    /// `parse`. Defined here, not in `config.rs`, so that the config does not import its
     /// JSON reader (which imports the config).
     pub fn from_json(root: &JsonValue<'_>) -> Result<Config, Error> {
         parse(root)
@@ -303,7 +303,7 @@ fn ints<W: Write>(out: &mut W, vs: &[u32]) -> fmt::Result {
 }
 
 /// Writes `cfg` as the `kpbev.config` JSON (every field, the layout of `docs/model-format.md`)
-/// such that [`parse`] gives back an identical `Config`. `Err` if `cfg` holds a NaN or an
+/// such that `parse` gives back an identical `Config`. `Err` if `cfg` holds a NaN or an
 /// infinity or a head stride beyond `u32` (a validated config holds neither).
 pub fn write_json<W: Write>(cfg: &Config, out: &mut W) -> fmt::Result {
     out.write_str("{\"preset\": ")?;

@@ -4,7 +4,7 @@
 //! a JSON string literal (the safetensors `__metadata__` value that holds the config), so `\"`
 //! stands for `"`, `\\` for `\`, `\/` for `/`, `\n` `\t` `\r` for those whitespace bytes and
 //! `\u00XX` (below 0x80) for an ASCII byte. The reader decodes these on the fly: every access
-//! goes through [`JsonDoc::ch`], which yields one *logical* byte of the inner JSON text. Inner
+//! goes through `JsonDoc::ch`, which yields one *logical* byte of the inner JSON text. Inner
 //! strings may themselves hold escapes (`\\\"` in the raw bytes is an escaped quote inside an
 //! inner string); both layers are decoded.
 //!
