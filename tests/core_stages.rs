@@ -79,7 +79,7 @@ fn anchors_match_a_sort_of_the_cells() {
         let (mut cell, mut count, mut centroid) = (vec![0u32; n], vec![0u32; n], vec![0f32; 2 * n]);
         let mut anchors = Anchors { cell: &mut cell, count: &mut count, centroid: &mut centroid, len: 0 };
         let mut pa = vec![0u32; n];
-        build_anchors(&grid, scale, &pos, n, &mut table, &mut anchors, &mut pa);
+        build_anchors(&grid, scale, &pos, n, &mut table, &mut anchors, &mut pa).expect("anchors");
         // Reference: sort (cell, point index), group.
         let w = grid.width(scale);
         let mut cells: Vec<(usize, usize)> = (0..n)

@@ -279,7 +279,7 @@ fn stage_by_stage(r: &mut Report, cfg: &Config, model: &[u8], g: &HashMap<&str, 
         let (mut cell, mut count, mut centroid) = (vec![0u32; n], vec![0u32; n], vec![0f32; 2 * n]);
         let mut anchors = Anchors { cell: &mut cell, count: &mut count, centroid: &mut centroid, len: 0 };
         let mut pa = vec![0u32; n];
-        build_anchors(&cfg.grid, i, &pos, n, &mut table, &mut anchors, &mut pa);
+        build_anchors(&cfg.grid, i, &pos, n, &mut table, &mut anchors, &mut pa).expect("anchors");
         let a = anchors.len;
         let want_cells = g[format!("anchors.{i}.cell").as_str()];
         let cells: Vec<f32> = anchors.cell[..a].iter().map(|&c| c as f32).collect();
@@ -300,7 +300,8 @@ fn stage_by_stage(r: &mut Report, cfg: &Config, model: &[u8], g: &HashMap<&str, 
             Renderer::PointPillars => {
                 let layer = wc.take(Part::PillarsLinear { scale: i as u8 }, cp + 4, rc).expect("linear");
                 let s = sb.scratch();
-                render_pillars(&cfg.grid, i, &pos, rows, &anchors, &pa, &layer, s.input, s.out, &mut anchor_feat);
+                render_pillars(&cfg.grid, i, &pos, rows, &anchors, &pa, &layer, s.input, s.out, &mut anchor_feat)
+                    .expect("render_pillars");
             }
             Renderer::Kpbev => {
                 let layers = KpbevLayers {

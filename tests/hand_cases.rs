@@ -105,7 +105,7 @@ fn anchors_of(g: &Grid, pos: &[f32]) -> (Vec<u32>, Vec<u32>, Vec<f32>, Vec<u32>)
     let (mut cell, mut count, mut centroid) = (vec![0u32; n], vec![0u32; n], vec![0f32; 2 * n]);
     let mut a = Anchors { cell: &mut cell, count: &mut count, centroid: &mut centroid, len: 0 };
     let mut pa = vec![0u32; n];
-    build_anchors(g, 0, pos, n, &mut table, &mut a, &mut pa);
+    build_anchors(g, 0, pos, n, &mut table, &mut a, &mut pa).expect("anchors");
     let len = a.len;
     (cell[..len].to_vec(), count[..len].to_vec(), centroid[..2 * len].to_vec(), pa)
 }
@@ -132,7 +132,7 @@ fn hand_pillars_renderer() {
     let mut out = vec![0f32; c_out];
     let mut rows = vec![0f32; cells.len() * c_out];
     let f = Rows { data: &feat, stride: 1, offset: 0, channels: 1 };
-    render_pillars(&g, 0, &pos, f, &anchors, &pa, &layer, &mut input, &mut out, &mut rows);
+    render_pillars(&g, 0, &pos, f, &anchors, &pa, &layer, &mut input, &mut out, &mut rows).expect("render_pillars");
     close(&rows, &flat(&c["expected_rows"]), "pillars rows");
 }
 

@@ -56,7 +56,7 @@ proptest! {
         let (mut cell, mut count, mut cen) = (vec![0u32; n], vec![0u32; n], vec![0f32; 2 * n]);
         let mut anchors = Anchors { cell: &mut cell, count: &mut count, centroid: &mut cen, len: 0 };
         let mut pa = vec![0u32; n];
-        build_anchors(&grid, scale, &pos, n, &mut table, &mut anchors, &mut pa);
+        build_anchors(&grid, scale, &pos, n, &mut table, &mut anchors, &mut pa).expect("anchors");
         let w = grid.width(scale);
         let mut distinct: Vec<usize> = Vec::new();
         for i in 0..n {

@@ -346,7 +346,7 @@ impl<'a> Detector<'a> {
                     len: 0,
                 };
                 let pa = prefix_mut(pp.point_anchor, n, "detect: more points than the arena holds");
-                build_anchors(&cfg.grid, i, pos, n, &mut table, &mut anchors, pa);
+                build_anchors(&cfg.grid, i, pos, n, &mut table, &mut anchors, pa)?;
                 if let Some(s) = stats.anchors.get_mut(i) {
                     *s = anchors.len as u32;
                 }
@@ -356,7 +356,7 @@ impl<'a> Detector<'a> {
                     Renderer::PointPillars => {
                         let layer = wc.take(Part::PillarsLinear { scale }, cp + 4, rc)?;
                         let s = &mut pp.scratch[0];
-                        render_pillars(&cfg.grid, i, pos, feat, &anchors, pa, &layer, s.input, s.out, pp.anchor_feat);
+                        render_pillars(&cfg.grid, i, pos, feat, &anchors, pa, &layer, s.input, s.out, pp.anchor_feat)?;
                     }
                     Renderer::Kpbev => {
                         let layers = KpbevLayers {

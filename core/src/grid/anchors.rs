@@ -1,6 +1,7 @@
 //! Anchors of one scale (SPEC 2, 5): the non-empty cells, in order of their first point, with
 //! each cell's point count and centroid, and each point's anchor.
 
+use crate::error::Error;
 use crate::grid::hash::CellTable;
 use crate::model::config::Grid;
 
@@ -37,9 +38,8 @@ pub struct Anchors<'b> {
 }
 
 /// Finds the anchors of `n` points at `scale`: fills `anchors` and `point_anchor` (the anchor
-/// index of every point). Bounded by `n` and the table size; a point whose cell does not fit
-/// (impossible with the planned capacities: a `debug_assert!` in debug builds) is given anchor
-/// `u32::MAX` and skipped downstream.
+/// index of every point). Bounded by `n` and the table size. A cell that does not fit the table
+/// or the anchor buffers (impossible with the planned capacities) is `Error::Internal`.
 pub fn build_anchors(
     grid: &Grid,
     scale: usize,
@@ -48,7 +48,7 @@ pub fn build_anchors(
     table: &mut CellTable<'_>,
     anchors: &mut Anchors<'_>,
     point_anchor: &mut [u32],
-) {
+) -> Result<(), Error> {
     let w = grid.width(scale);
     let cap = anchors.cell.len().min(anchors.count.len()).min(anchors.centroid.len() / 2);
     let mut len = 0usize;
@@ -70,11 +70,8 @@ pub fn build_anchors(
                 id
             }
             Some((id, false)) => id,
-            // No `Result` on this path: the planned table and anchor buffers hold every cell.
-            _ => {
-                debug_assert!(false, "build_anchors: the cell table or the anchor buffers are full");
-                u32::MAX
-            }
+            // The planned table and anchor buffers hold every cell.
+            _ => return Err(Error::internal("build_anchors: the cell table or the anchor buffers are full")),
         };
         if let Some(pa) = point_anchor.get_mut(i) {
             *pa = slot;
@@ -94,6 +91,7 @@ pub fn build_anchors(
         }
     }
     anchors.len = len;
+    Ok(())
 }
 
 #[cfg(test)]
@@ -102,7 +100,7 @@ mod tests {
 
     /// Three points in three cells, anchor buffers for two: the planned buffers always hold
     /// every cell, so this is a broken invariant.
-    fn three_cells_two_anchors() -> (usize, [u32; 3]) {
+    fn three_cells_two_anchors() -> (Result<(), Error>, usize) {
         let grid = Grid { x_min: 0.0, x_max: 4.0, y_min: 0.0, y_max: 4.0, cell: 1.0 };
         let pos = [0.5, 0.5, 1.5, 0.5, 2.5, 0.5];
         let (mut keys, mut vals) = ([0u64; 16], [0u32; 16]);
@@ -110,20 +108,21 @@ mod tests {
         let (mut cell, mut count, mut centroid) = ([0u32; 2], [0u32; 2], [0.0f32; 4]);
         let mut anchors = Anchors { cell: &mut cell, count: &mut count, centroid: &mut centroid, len: 0 };
         let mut pa = [0u32; 3];
-        build_anchors(&grid, 0, &pos, 3, &mut table, &mut anchors, &mut pa);
-        (anchors.len, pa)
+        let r = build_anchors(&grid, 0, &pos, 3, &mut table, &mut anchors, &mut pa);
+        (r, anchors.len)
     }
 
     #[cfg(debug_assertions)]
     #[test]
     #[should_panic(expected = "build_anchors: the cell table or the anchor buffers are full")]
     fn too_few_anchor_slots_fire_the_debug_assert() {
-        three_cells_two_anchors();
+        let _ = three_cells_two_anchors();
     }
 
     #[cfg(not(debug_assertions))]
     #[test]
-    fn too_few_anchor_slots_skip_the_point_in_release() {
-        assert_eq!(three_cells_two_anchors(), (2, [0, 1, u32::MAX]));
+    fn too_few_anchor_slots_are_an_internal_error_in_release() {
+        let (r, _) = three_cells_two_anchors();
+        assert!(matches!(r, Err(Error::Internal { .. })));
     }
 }

@@ -2,6 +2,7 @@
 //! (x̄ the centroid of its cell's points, x_p the cell centre), Linear → BN → ReLU, then the
 //! max over the real points of each cell. Empty cells stay 0.
 
+use crate::error::Error;
 use crate::grid::anchors::{anchor_of, Anchors};
 use crate::model::config::Grid;
 use crate::model::weights::Packed;
@@ -9,7 +10,8 @@ use crate::nn::linear::linear_relu;
 use crate::num::Elem;
 use crate::point::kpconv::Rows;
 
-/// Renders one scale into per-anchor features `anchor_feat` (`anchors.len × c_out`).
+/// Renders one scale into per-anchor features `anchor_feat` (`anchors.len × c_out`). Scratch or
+/// features shorter than the plan's sizes (a bug) are `Error::Internal`.
 #[allow(clippy::too_many_arguments)]
 pub fn render_pillars<T: Elem>(
     grid: &Grid,
@@ -22,23 +24,21 @@ pub fn render_pillars<T: Elem>(
     input: &mut [f32],
     out: &mut [f32],
     anchor_feat: &mut [T],
-) {
+) -> Result<(), Error> {
     let c = layer.c_out;
     let cp = feat.channels;
     let w = grid.width(scale).max(1);
-    match anchor_feat.get_mut(..anchors.len * c) {
-        Some(a) => a.fill(T::default()),
-        None => debug_assert!(false, "render_pillars: anchor features shorter than anchors x c"),
-    }
+    anchor_feat
+        .get_mut(..anchors.len * c)
+        .ok_or_else(|| Error::internal("render_pillars: anchor features shorter than anchors x c"))?
+        .fill(T::default());
     for (i, p) in pos.chunks_exact(2).enumerate().take(point_anchor.len()) {
         let a = point_anchor.get(i).copied().unwrap_or(u32::MAX) as usize;
         let (Some(&cell), Some(m)) = (anchors.cell.get(a), anchors.centroid.get(2 * a..2 * a + 2)) else { continue };
         let centre = anchor_of(grid, scale, cell as usize % w, cell as usize / w);
-        let Some(inp) = input.get_mut(..cp + 4) else {
-            // No `Result` on this path: the planned scratch holds a point's features.
-            debug_assert!(false, "render_pillars: input scratch shorter than a point's features");
-            return;
-        };
+        let inp = input
+            .get_mut(..cp + 4)
+            .ok_or_else(|| Error::internal("render_pillars: input scratch shorter than a point's features"))?;
         for (d, v) in inp.iter_mut().zip(feat.row(i).iter()) {
             *d = v.to_f32();
         }
@@ -54,4 +54,5 @@ pub fn render_pillars<T: Elem>(
             }
         }
     }
+    Ok(())
 }
