@@ -109,10 +109,6 @@ pub struct Plan {
     pub reg_len: usize,
 }
 
-fn bad(what: &'static str) -> Error {
-    Error::internal(what)
-}
-
 fn at(buf: Buf, off: usize) -> At {
     At { buf, off }
 }
@@ -135,11 +131,12 @@ pub fn plan(cfg: &Config) -> Result<Plan, Error> {
     for op in core.ops() {
         match *op {
             CoreOp::Conv(c) => {
-                let first = core.layers().get(c.layer).ok_or_else(|| bad("gpu plan: a conv without its layer"))?;
+                let first =
+                    core.layers().get(c.layer).ok_or_else(|| Error::internal("gpu plan: a conv without its layer"))?;
                 let src = match c.src {
                     Input::Grid(0) => at(Buf::Grid0, 0),
                     Input::Slot(s) => at(Buf::Slot(s), 0),
-                    Input::Grid(_) => return Err(bad("gpu plan: a conv reads a grid of scale > 0")),
+                    Input::Grid(_) => return Err(Error::internal("gpu plan: a conv reads a grid of scale > 0")),
                 };
                 let layer = LayerRef { w_off: first.w_off, b_off: first.b_off, c_in: c.c_in, c_out: c.c_out, k: c.k };
                 ops.push(Op::Conv {
@@ -158,7 +155,8 @@ pub fn plan(cfg: &Config) -> Result<Plan, Error> {
                 ops.push(Op::Copy { src: at(Buf::Slot(src), 0), dst: at(Buf::Slot(dst), 0), len: channels * cells });
             }
             CoreOp::Concat { scale, dst, at: channel, channels, cells } => {
-                let slot = grids.get_mut(scale as usize).ok_or_else(|| bad("gpu plan: a grid past scale 3"))?;
+                let slot =
+                    grids.get_mut(scale as usize).ok_or_else(|| Error::internal("gpu plan: a grid past scale 3"))?;
                 *slot = Some(GridSlot { dst: at(Buf::Slot(dst), channel * cells), len: channels * cells });
             }
             CoreOp::Upsample { src, dst, channels, h, w } => {

@@ -357,8 +357,11 @@ def main(argv=None) -> None:
                 car = best.update(net, epoch, root, a.val_frames, epoch_s, val)
                 msg += f", val car AP4.0 {car['ap']['4.0']:.4f} mAP {car['map']:.4f} (best {best.map:.4f} at {best.epoch})"
             print(msg, flush=True)
+            # Written aside and renamed, so a run stopped mid-save keeps its previous checkpoint.
+            tmp = ckpt_path.with_suffix(".pt.tmp")
             torch.save({"model": net.state_dict(), "optim": opt.state_dict(), "sched": sched.state_dict(),
-                        "epoch": epoch, "config": cfg.to_json(), "epoch_s": epoch_s}, ckpt_path)
+                        "epoch": epoch, "config": cfg.to_json(), "epoch_s": epoch_s}, tmp)
+            os.replace(tmp, ckpt_path)
             (a.out / "summary.json").write_text(json.dumps(
                 {"preset": a.preset, "compact": a.compact, "epochs_done": epoch + 1, "epochs": a.epochs,
                  "last_epoch_s": epoch_s, "wall_s": time.time() - t_start, "val_loss": val,
