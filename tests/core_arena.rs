@@ -1,9 +1,12 @@
 //! The arena contract: exactly `arena_bytes` at every start offset, an error at one byte less,
-//! pinned sizes per preset (growth shows), and the documented formula.
+//! pinned sizes per preset (growth shows), the documented formula, and a pool whose buffers
+//! alive at one step never overlap.
 
 use crate::common::*;
-use kpbev_core::plan::{Plan, Slot};
-use kpbev_core::{arena_bytes, Capacities, Detector, Error};
+use kpbev_core::internal::arena::Sizes;
+use kpbev_core::internal::pool::{Buffer, Placement, DECODE, GRIDS, POINTS};
+use kpbev_core::plan::{Input, Op, Plan, Slot};
+use kpbev_core::{arena_bytes, Capacities, Detector, Error, WeightDtype};
 
 #[test]
 fn exact_size_at_every_offset() {
@@ -27,14 +30,14 @@ fn exact_size_at_every_offset() {
 /// Pinned arena bytes of each reduced preset at `caps(2)`. A change here is a change of the
 /// memory contract: update the table only on purpose, and say so in the commit.
 const PINNED: [(&str, usize); 8] = [
-    ("pointpillars-ss", 11862719),
-    ("pointpillars-ms", 13180095),
-    ("kppillars-ss", 43111103),
-    ("kppillars-ms", 44477631),
-    ("kpbev-ss", 22366271),
-    ("kpbev-ms", 24474239),
-    ("kppillarsbev-ss", 53614591),
-    ("kppillarsbev-ms", 55771775),
+    ("pointpillars-ss", 11884223),
+    ("pointpillars-ms", 13202367),
+    ("kppillars-ss", 43132607),
+    ("kppillars-ms", 44499903),
+    ("kpbev-ss", 22387775),
+    ("kpbev-ms", 24496511),
+    ("kppillarsbev-ss", 53636095),
+    ("kppillarsbev-ms", 55794047),
 ];
 
 #[test]
@@ -55,7 +58,7 @@ fn pinned_sizes() {
 #[test]
 fn the_detector_value_is_small() {
     let size = std::mem::size_of::<Detector<'static>>();
-    assert!(size <= 26 * 1024, "Detector is {size} bytes");
+    assert!(size <= 30 * 1024, "Detector is {size} bytes");
 }
 
 #[test]
@@ -67,10 +70,11 @@ fn capacities_change_the_size_monotonically() {
         Capacities { max_sensors: 2, ..base },
         Capacities { sweeps_per_sensor: 3, ..base },
         Capacities { max_points_per_sweep: 1000, ..base },
-        Capacities { max_detections: 500, ..base },
     ] {
-        assert!(arena_bytes(model, &bigger).unwrap() > b);
+        assert!(arena_bytes(model, &bigger).unwrap() > b, "{bigger:?}");
     }
+    // Decoding's scratch grows with the boxes, but may fit memory the CNN no longer uses.
+    assert!(arena_bytes(model, &Capacities { max_detections: 500, ..base }).unwrap() >= b);
 }
 
 #[test]
@@ -155,22 +159,102 @@ fn formula(cfg: &kpbev_core::Config, caps: &Capacities, f16: bool) -> usize {
     .map(|&x| pad(x))
     .sum::<usize>();
     let hp = plane(cfg.head_stride_log2 as usize);
-    // Every CNN map is a slot of the plan, as large as its largest use there: values, a byte per
-    // cell (its mask) and a float per channel (its background).
-    let plan = Plan::new(cfg).unwrap();
-    let mut cnn_bytes: usize = Slot::ALL
-        .iter()
-        .map(|&slot| plan.slot(slot))
-        .map(|m| if m.len == 0 { 0 } else { pad(m.len * 4) + pad(m.cells) + pad(m.channels * 4) })
-        .sum();
-    cnn_bytes += pad(cfg.num_classes as usize * hp * 8)
+    let decode = pad(cfg.num_classes as usize * hp * 8)
         + pad(cfg.pre_nms_top_k as usize * 5 * 4)
         + pad(caps.max_detections as usize * 4);
+    // The pool's fixed buffers are what the formula says; its size is the placement's.
+    let plan = Plan::new(cfg).unwrap();
+    let place = placement(cfg, caps, f16);
+    let bytes = |id: usize| place.placed()[id].bytes as usize;
+    assert_eq!(bytes(POINTS), point_phase, "point scratch");
+    assert_eq!(bytes(DECODE), decode, "decoding's scratch");
+    for (i, &id) in GRIDS.iter().enumerate().take(scales) {
+        assert_eq!(bytes(id), rc * plane(i) * e, "grid {i}");
+    }
+    // Every CNN slot's marks: a byte per cell (its mask) and a float per channel (its background).
+    let marks: usize = Slot::ALL
+        .iter()
+        .map(|&slot| plan.slot(slot))
+        .map(|m| if m.len == 0 { 0 } else { pad(m.cells) + pad(m.channels * 4) })
+        .sum();
     let mut total = pad(s * r * 16 * 8) + pad(s * 3 * 8) + pad(s * r * p * 16) + pad(w * e) + pad(b * 4);
     for i in 0..scales {
-        total += pad(rc * plane(i) * e) + pad(plane(i));
+        total += pad(plane(i));
     }
-    total + point_phase.max(cnn_bytes) + 63
+    total + marks + place.pool_bytes() + 63
+}
+
+fn placement(cfg: &kpbev_core::Config, caps: &Capacities, f16: bool) -> Placement {
+    let dtype = if f16 { WeightDtype::F16 } else { WeightDtype::F32 };
+    Sizes::new(cfg, &Plan::new(cfg).unwrap(), caps, dtype).unwrap().place
+}
+
+/// What op `k` reads and writes, and how many bytes of each from the start (a grid: 0, its
+/// size is checked by the formula).
+fn extents(op: &Op) -> [(Option<Slot>, usize); 2] {
+    match *op {
+        Op::Conv(c) => {
+            let src = match c.src {
+                Input::Grid(_) => (None, 0),
+                Input::Slot(s) => (Some(s), 4 * c.c_in * c.h * c.w),
+            };
+            [src, (Some(c.dst), 4 * c.c_out * c.out_cells)]
+        }
+        Op::Copy { src, dst, channels, cells } => {
+            [(Some(src), 4 * channels * cells), (Some(dst), 4 * channels * cells)]
+        }
+        Op::Concat { dst, at, channels, cells, .. } => [(None, 0), (Some(dst), 4 * (at + channels) * cells)],
+        Op::Upsample { src, dst, channels, h, w } => {
+            [(Some(src), 4 * channels * h * w), (Some(dst), 16 * channels * h * w)]
+        }
+        Op::Extract { src, from, dst, to, len } => [(Some(src), 4 * (from + len)), (Some(dst), 4 * (to + len))],
+    }
+}
+
+#[test]
+fn the_pool_keeps_live_buffers_apart() {
+    let caps5 = Capacities { max_sensors: 5, sweeps_per_sensor: 5, max_points_per_sweep: 200, max_detections: 500 };
+    for (p, _) in reduced_models() {
+        for cfg in [
+            reduced_config(*p),
+            kpbev::model_file::preset_config(*p, kpbev_core::GridKind::Nuscenes, kpbev_core::Size::Paper),
+            kpbev::model_file::preset_config(*p, kpbev_core::GridKind::Astyx, kpbev_core::Size::Compact),
+        ] {
+            for f16 in [false, true] {
+                let place = placement(&cfg, &caps5, f16);
+                let plan = Plan::new(&cfg).unwrap();
+                let bufs = place.placed();
+                let end = |b: &kpbev_core::internal::pool::Placed| b.start as usize + b.bytes as usize;
+                // Any two buffers alive at a common step are disjoint, and all inside the pool.
+                for (i, a) in bufs.iter().enumerate() {
+                    assert_eq!(a.start % 64, 0);
+                    assert!(end(a) <= place.pool_bytes());
+                    for b in &bufs[i + 1..] {
+                        let meet = a.first <= b.last && b.first <= a.last;
+                        let apart = end(a) <= b.start as usize || end(b) <= a.start as usize;
+                        assert!(!meet || a.bytes == 0 || b.bytes == 0 || apart, "{}: {a:?} and {b:?}", p.name());
+                    }
+                }
+                // Every op's operands are alive at its step and hold what it touches; a grid it
+                // reads is the grid of its scale.
+                for (k, op) in plan.ops().iter().enumerate() {
+                    let step = (k + 1) as u16;
+                    let ids = place.operands(k).unwrap();
+                    for ((slot, need), id) in extents(op).into_iter().zip(ids) {
+                        let b = &bufs[id];
+                        assert!(b.first <= step && step <= b.last, "{} op {k}: {b:?} not alive", p.name());
+                        match slot {
+                            Some(s) => assert_eq!(b.what, Buffer::Slot(s), "{} op {k}", p.name()),
+                            None => assert!(matches!(b.what, Buffer::Grid(_)), "{} op {k}", p.name()),
+                        }
+                        assert!(b.bytes as usize >= need, "{} op {k}: {b:?} holds less than {need}", p.name());
+                    }
+                }
+                // No placement can use less than the most bytes alive at one step.
+                assert!(place.pool_bytes() >= place.peak_bytes());
+            }
+        }
+    }
 }
 
 #[test]

@@ -10,7 +10,7 @@ use std::collections::HashMap;
 use std::path::PathBuf;
 
 use kpbev::model_file::{write_model, Dtype, Tensor};
-use kpbev_core::internal::arena::{align_offset, carve_maps, Carver};
+use kpbev_core::internal::arena::{align_offset, carve_marks, Carver};
 use kpbev_core::internal::frame::aggregate::aggregate;
 use kpbev_core::internal::frame::sweeps::{SweepStore, META_WORDS, SENSOR_WORDS};
 use kpbev_core::internal::grid::anchors::{build_anchors, Anchors};
@@ -20,9 +20,11 @@ use kpbev_core::internal::model::config::STAGES;
 use kpbev_core::internal::model::safetensors::SafeTensors;
 use kpbev_core::internal::model::weights::{pack, weight_sizes, WeightCursor, Weights};
 use kpbev_core::internal::nn::execute::execute;
-use kpbev_core::internal::nn::sparse::{mark_nonzero, Exec, View, ZERO_BG};
+use kpbev_core::internal::nn::maps::Maps;
+use kpbev_core::internal::nn::sparse::{mark_nonzero, Exec};
 use kpbev_core::internal::point::kpconv::Rows;
 use kpbev_core::internal::point::preprocess::{preprocess, PreBuffers};
+use kpbev_core::internal::pool::{cast, Buffer, Extents, Placement, Sharing, GRIDS};
 use kpbev_core::internal::post::decode::{decode, DecodeBuffers};
 use kpbev_core::internal::render::kpbev::{render_kpbev, KpbevBuffers, KpbevLayers};
 use kpbev_core::internal::render::pillars::render_pillars;
@@ -349,12 +351,24 @@ fn stage_by_stage(r: &mut Report, cfg: &Config, model: &[u8], g: &HashMap<&str, 
     // and the heads on the reference's FPN output (both dense).
     let weights = Weights::new(&w, &b);
     let slots: [SlotSize; SLOTS] = std::array::from_fn(|i| plan.slot(Slot::ALL[i]));
+    // Every buffer its own bytes (no sharing), so a slot can still be read after its section.
+    let mut grid_bytes = [0; 4];
+    for (gb, g) in grid_bytes.iter_mut().zip(&grids) {
+        *gb = g.len() * 4;
+    }
+    let ext = Extents { points: 0, grids: grid_bytes, decode: 0, heads: [slots[0].len * 4, slots[1].len * 4] };
+    let place = Placement::new(&plan, &ext, Sharing::None).expect("placement");
     let mut dry = Carver::dry();
-    carve_maps(&mut dry, &slots).expect("carve");
-    let mut raw = vec![0u8; dry.used() + 64];
+    carve_marks(&mut dry, &slots).expect("carve");
+    let mut raw = vec![0u8; dry.used() + place.pool_bytes() + 64];
     let off = align_offset(&raw);
     let mut carver = Carver::new(&mut raw[off..]);
-    let mut maps = carve_maps(&mut carver, &slots).expect("carve");
+    let mut marks = carve_marks(&mut carver, &slots).expect("carve");
+    let pool = carver.take::<u8>(place.pool_bytes()).expect("carve");
+    for (g, &id) in grids.iter().zip(GRIDS.iter()) {
+        let [x] = place.split(&mut *pool, [id]).expect("grid");
+        cast::<f32>(x).expect("grid").copy_from_slice(g);
+    }
     let masks: Vec<Vec<u8>> = (0..grids.len())
         .map(|i| {
             let (h, w) = dims(cfg, i);
@@ -363,34 +377,42 @@ fn stage_by_stage(r: &mut Report, cfg: &Config, model: &[u8], g: &HashMap<&str, 
             m
         })
         .collect();
-    let mut gv: Vec<View<'_>> =
-        grids.iter().zip(masks.iter()).map(|(v, m)| View { x: v.as_slice(), mask: m, bg: &ZERO_BG }).collect();
-    gv.resize(4, View { x: &[], mask: &[], bg: &[] });
+    let grid_mask: [&[u8]; 4] = std::array::from_fn(|i| masks.get(i).map_or(&[][..], |m| m.as_slice()));
+    let mut maps = Maps { pool, place: &place, marks: &mut marks, grid_mask };
+    // The interval of `slot` that the ops before `section` left (the last one opened by then).
+    let before = |section: Section, slot: Slot| {
+        let step = plan.section_range(section).start as u16;
+        let p = place.placed();
+        (0..p.len()).rev().find(|&i| p[i].what == Buffer::Slot(slot) && p[i].first <= step).expect("slot used")
+    };
     let sparse = Exec { fork: None, sparse: true };
-    execute(&plan, plan.section(Section::Backbone), &weights, &gv, &mut maps, sparse).expect("backbone");
+    execute(&plan, Section::Backbone, &weights, &mut maps, sparse).expect("backbone");
     for s in 0..STAGES {
         let (h, w) = dims(cfg, s + 1);
         let len = cfg.stage_out(s) * h * w;
         let name = format!("backbone.stage.{s}");
-        let x = &mut maps[Slot::StageOut(s as u8).index()].x;
+        let x = maps.values(before(Section::Fpn, Slot::StageOut(s as u8))).expect("stage output");
         r.check(&name, &x[..len], g[name.as_str()], 1e-4);
         x[..len].copy_from_slice(g[name.as_str()]);
     }
-    execute(&plan, plan.section(Section::Fpn), &weights, &gv, &mut maps, Exec::DENSE).expect("fpn");
+    execute(&plan, Section::Fpn, &weights, &mut maps, Exec::DENSE).expect("fpn");
     let hs = cfg.head_stage();
     for j in hs..STAGES {
         let name = format!("fpn.level.{j}");
-        let x = &maps[Slot::Level(j as u8).index()].x;
+        let x = maps.values(before(Section::Heads, Slot::Level(j as u8))).expect("fpn level");
         r.check(&name, &x[..g[name.as_str()].len()], g[name.as_str()], 1e-4);
     }
     let top = format!("fpn.level.{hs}");
-    maps[Slot::Level(hs as u8).index()].x[..g[top.as_str()].len()].copy_from_slice(g[top.as_str()]);
-    execute(&plan, plan.section(Section::Heads), &weights, &gv, &mut maps, Exec::DENSE).expect("heads");
+    let x = maps.values(before(Section::Heads, Slot::Level(hs as u8))).expect("fpn level");
+    x[..g[top.as_str()].len()].copy_from_slice(g[top.as_str()]);
+    execute(&plan, Section::Heads, &weights, &mut maps, Exec::DENSE).expect("heads");
     let (hh, hw) = dims(cfg, cfg.head_stride_log2 as usize);
     let plane = hh * hw;
     let nc = cfg.num_classes as usize;
-    r.check("heads.cls", &maps[Slot::Cls.index()].x[..g["heads.cls"].len()], g["heads.cls"], 1e-4);
-    r.check("heads.reg", &maps[Slot::Reg.index()].x[..g["heads.reg"].len()], g["heads.reg"], 1e-4);
+    let cls = maps.values(kpbev_core::internal::pool::CLS).expect("cls");
+    r.check("heads.cls", &cls[..g["heads.cls"].len()], g["heads.cls"], 1e-4);
+    let reg = maps.values(kpbev_core::internal::pool::REG).expect("reg");
+    r.check("heads.reg", &reg[..g["heads.reg"].len()], g["heads.reg"], 1e-4);
 
     // Decoding and NMS, on the reference's head maps.
     let mut keys = vec![0u64; nc * plane];

@@ -1,13 +1,14 @@
 //! The memory plan: every buffer's size from the config, the network's [`Plan`] and the
 //! capacities, carved from the caller's arena in one fixed order. The same carving code runs
-//! "dry" to compute [`arena_bytes`], so the size and the layout cannot disagree. The CNN's
-//! maps are the plan's slots, each as large as the plan's largest use of it.
+//! "dry" to compute [`arena_bytes`], so the size and the layout cannot disagree.
 //!
-//! Layout: `[persistent | frame grids | phase]`. Persistent: sweep rings, packed weights.
-//! The phase region is shared by lifetime: the point stages (aggregation → rendering) use it
-//! first, then the CNN (backbone → FPN → heads → decoding) reuses it; only the rendered grids
-//! live across both. Every region is padded to 64 bytes and the arena is aligned to 64 inside
-//! the caller's slice, so `arena_bytes` includes 63 bytes of slack and works at any address.
+//! Layout: `[persistent | marks | pool]`. Persistent: sweep rings, packed weights, the grids'
+//! occupancy masks. Marks: each CNN slot's mask and background (small). The pool holds what a
+//! frame works on, shared by lifetime (`pool.rs`): the point stages' scratch, the rendered
+//! grids, every interval of every CNN slot, the head maps and decoding's scratch, each placed
+//! so that buffers alive at one step never overlap. Every region is padded to 64 bytes and the
+//! arena is aligned to 64 inside the caller's slice, so `arena_bytes` includes 63 bytes of
+//! slack and works at any address.
 
 use bytemuck::Pod;
 
@@ -17,8 +18,9 @@ use crate::grid::hash::slots_for;
 use crate::model::config::{Config, MAX_DETECTIONS_LIMIT, MAX_SCALES, RAW_FEATURES, STAGES};
 use crate::model::plan::{Plan, Slot, SlotSize, SLOTS};
 use crate::model::weights::WeightDtype;
-use crate::nn::sparse::Map;
+use crate::nn::maps::Marks;
 use crate::point::scratch::Scratch;
+use crate::pool::{Extents, Placement, Sharing};
 use crate::post::decode::DecodeBuffers;
 
 /// Alignment of every region.
@@ -61,14 +63,14 @@ pub struct Sizes {
     pub f16: bool,
     pub kpbev: bool,
     pub render_channels: usize,
-    /// The CNN's maps: the plan's slots, in [`Slot::ALL`] order.
+    /// The CNN's slots, in [`Slot::ALL`] order: their largest extents (the marks' sizes).
     pub slots: [SlotSize; SLOTS],
     /// Cells of the head maps.
     pub head_cells: usize,
     pub cand_len: usize,
     pub top_k: usize,
-    /// Bytes of the phase region: the larger of the two phases.
-    pub phase_bytes: usize,
+    /// Where a frame's buffers lie in the pool.
+    pub place: Placement,
     /// Bytes of the whole plan, without the alignment slack.
     pub total: usize,
 }
@@ -155,13 +157,10 @@ impl Sizes {
             head_cells: hp,
             cand_len: mul(cfg.num_classes as usize, hp)?,
             top_k: cfg.pre_nms_top_k as usize,
-            phase_bytes: 0,
+            place: Placement::EMPTY,
             total: 0,
         };
-        let a = if s.f16 { point_phase_bytes::<half::f16>(&s)? } else { point_phase_bytes::<f32>(&s)? };
-        let mut c = Carver::dry();
-        carve_cnn(&mut c, &s)?;
-        s.phase_bytes = a.max(c.used());
+        s.place = Placement::new(plan, &extents(&s)?, Sharing::Lifetimes)?;
         let mut c = Carver::dry();
         if s.f16 {
             carve_persistent::<half::f16>(&mut c, &s)?;
@@ -176,6 +175,20 @@ impl Sizes {
     pub fn arena_bytes(&self) -> Result<usize, Error> {
         add(self.total, ALIGN - 1)
     }
+}
+
+/// The bytes of the pool's buffers that are not CNN slots.
+fn extents(s: &Sizes) -> Result<Extents, Error> {
+    let points = if s.f16 { point_phase_bytes::<half::f16>(s)? } else { point_phase_bytes::<f32>(s)? };
+    let elem = if s.f16 { 2 } else { 4 };
+    let mut grids = [0; MAX_SCALES];
+    for (g, &len) in grids.iter_mut().zip(s.grid_len.iter()) {
+        *g = mul(len, elem)?;
+    }
+    let mut c = Carver::dry();
+    carve_decode(&mut c, s)?;
+    let head = |slot: Slot| mul(s.slots.get(slot.index()).map_or(0, |z| z.len), 4);
+    Ok(Extents { points, grids, decode: c.used(), heads: [head(Slot::Cls)?, head(Slot::Reg)?] })
 }
 
 /// Cuts typed, 64-byte aligned regions off the front of a byte slice, or (dry) only counts them.
@@ -226,22 +239,24 @@ pub fn align_offset(arena: &[u8]) -> usize {
     (ALIGN - addr % ALIGN) % ALIGN
 }
 
-/// The regions that live as long as the detector, and the phase region.
+/// The regions that live as long as the detector, the slots' marks, and the pool.
 pub struct Persistent<'b, T> {
     pub meta: &'b mut [u64],
     pub sensors: &'b mut [u64],
     pub points: &'b mut [f32],
     pub weights: &'b mut [T],
     pub biases: &'b mut [f32],
-    pub grids: [&'b mut [T]; MAX_SCALES],
     /// Per scale, one byte per cell: nonzero where the grid may be nonzero (sparse execution).
     pub grid_mask: [&'b mut [u8]; MAX_SCALES],
-    pub phase: &'b mut [u8],
+    /// Each CNN slot's mask and background, in [`Slot::ALL`] order.
+    pub marks: [Marks<'b>; SLOTS],
+    /// The frame's buffers, placed by `Sizes::place`.
+    pub pool: &'b mut [u8],
 }
 
-/// Carves the persistent regions (same order every time). The `T` regions (weights, grids)
-/// are sized by the model's precision, so a caller that only needs the sweep rings may pass
-/// `T = u8` and gets the same layout.
+/// Carves the persistent regions (same order every time). The `T` region (weights) is sized
+/// by the model's precision, so a caller that only needs the sweep rings may pass `T = u8`
+/// and gets the same layout.
 pub fn carve_persistent<'b, T: Pod>(c: &mut Carver<'b>, s: &Sizes) -> Result<Persistent<'b, T>, Error> {
     let slots = mul(s.sensors, s.rings)?;
     let elem = if s.f16 { 2 } else { 4 };
@@ -257,12 +272,11 @@ pub fn carve_persistent<'b, T: Pod>(c: &mut Carver<'b>, s: &Sizes) -> Result<Per
     let points = c.take(mul(mul(slots, s.per_sweep)?, POINT_FLOATS)?)?;
     let weights = typed(c, s.weights)?;
     let biases = c.take(s.biases)?;
-    let grids =
-        [typed(c, s.grid_len[0])?, typed(c, s.grid_len[1])?, typed(c, s.grid_len[2])?, typed(c, s.grid_len[3])?];
     let cells = |i: usize| if s.grid_len[i] > 0 { s.cells[i] } else { 0 };
     let grid_mask = [c.take(cells(0))?, c.take(cells(1))?, c.take(cells(2))?, c.take(cells(3))?];
-    let phase = c.take(s.phase_bytes)?;
-    Ok(Persistent { meta, sensors, points, weights, biases, grids, grid_mask, phase })
+    let marks = carve_marks(c, &s.slots)?;
+    let pool = c.take(s.place.pool_bytes())?;
+    Ok(Persistent { meta, sensors, points, weights, biases, grid_mask, marks, pool })
 }
 
 /// Buffers of the point stages: aggregation, preprocessing, anchors, renderers.
@@ -290,7 +304,7 @@ pub struct PointPhase<'b, T> {
     pub scratch: [Scratch<'b, T>; 2],
 }
 
-/// Carves the point-stage buffers from the phase region.
+/// Carves the point-stage buffers from their buffer of the pool.
 pub fn carve_points<'b, T: Pod>(c: &mut Carver<'b>, s: &Sizes) -> Result<PointPhase<'b, T>, Error> {
     let n = s.points;
     let rc = s.render_channels;
@@ -337,37 +351,20 @@ fn point_phase_bytes<T: Pod>(s: &Sizes) -> Result<usize, Error> {
     Ok(c.used())
 }
 
-/// Buffers of the CNN stages and decoding.
-pub struct CnnPhase<'b> {
-    /// The plan's slots, in [`Slot::ALL`] order.
-    pub maps: [Map<'b>; SLOTS],
-    pub decode: DecodeBuffers<'b>,
+/// Carves decoding's keys, boxes and kept indices from their buffer of the pool.
+pub fn carve_decode<'b>(c: &mut Carver<'b>, s: &Sizes) -> Result<DecodeBuffers<'b>, Error> {
+    Ok(DecodeBuffers { keys: c.take(s.cand_len)?, boxes: c.take(mul(s.top_k, 5)?)?, keep: c.take(s.max_detections)? })
 }
 
-/// A map of a slot: its values, mask and background (nothing for a slot the network never uses).
-fn map<'b>(c: &mut Carver<'b>, size: SlotSize) -> Result<Map<'b>, Error> {
-    let used = size.len > 0;
-    Ok(Map {
-        x: c.take(size.len)?,
-        mask: c.take(if used { size.cells } else { 0 })?,
-        bg: c.take(if used { size.channels } else { 0 })?,
-    })
-}
-
-/// Carves the CNN's maps from the phase region, one per slot in [`Slot::ALL`] order (the head
-/// maps first, so `Detector::head_maps` finds them after `detect`), then decoding's buffers.
-pub fn carve_cnn<'b>(c: &mut Carver<'b>, s: &Sizes) -> Result<CnnPhase<'b>, Error> {
-    let maps = carve_maps(c, &s.slots)?;
-    let decode =
-        DecodeBuffers { keys: c.take(s.cand_len)?, boxes: c.take(mul(s.top_k, 5)?)?, keep: c.take(s.max_detections)? };
-    Ok(CnnPhase { maps, decode })
-}
-
-/// Carves one map per slot, in [`Slot::ALL`] order.
-pub fn carve_maps<'b>(c: &mut Carver<'b>, slots: &[SlotSize; SLOTS]) -> Result<[Map<'b>; SLOTS], Error> {
-    let mut maps: [Map<'b>; SLOTS] = core::array::from_fn(|_| Map { x: &mut [], mask: &mut [], bg: &mut [] });
-    for (m, size) in maps.iter_mut().zip(slots) {
-        *m = map(c, *size)?;
+/// Carves every slot's marks, in [`Slot::ALL`] order (nothing for a slot the network never uses).
+pub fn carve_marks<'b>(c: &mut Carver<'b>, slots: &[SlotSize; SLOTS]) -> Result<[Marks<'b>; SLOTS], Error> {
+    let mut marks: [Marks<'b>; SLOTS] = core::array::from_fn(|_| Marks { mask: &mut [], bg: &mut [] });
+    for (m, size) in marks.iter_mut().zip(slots) {
+        let used = size.len > 0;
+        *m = Marks {
+            mask: c.take(if used { size.cells } else { 0 })?,
+            bg: c.take(if used { size.channels } else { 0 })?,
+        };
     }
-    Ok(maps)
+    Ok(marks)
 }

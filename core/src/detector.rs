@@ -6,7 +6,7 @@ use core::marker::PhantomData;
 use half::f16;
 
 pub use crate::arena::Capacities;
-use crate::arena::{align_offset, carve_cnn, carve_persistent, carve_points, Carver, Sizes};
+use crate::arena::{align_offset, carve_decode, carve_persistent, carve_points, Carver, Sizes};
 use crate::backbone::Backbone;
 use crate::error::{prefix_mut, Capacity, Error, InputFault};
 use crate::frame::aggregate::aggregate;
@@ -18,15 +18,17 @@ use crate::grid::hash::CellTable;
 use crate::grid::neighbors::{IndexBuffers, RadiusIndex};
 use crate::model::config::{Config, Renderer};
 use crate::model::file::ModelFile;
-use crate::model::plan::{Part, Plan, Section, SLOTS};
+use crate::model::plan::{Part, Plan, Section};
 use crate::model::safetensors::SafeTensors;
 use crate::model::weights::{pack, WeightCursor, WeightDtype, Weights};
 use crate::nn::execute::execute;
-use crate::nn::sparse::{Exec, Map, View, ZERO_BG};
+use crate::nn::maps::Maps;
+use crate::nn::sparse::Exec;
 use crate::num::Elem;
 use crate::point::kpconv::Rows;
 use crate::point::preprocess::{preprocess, PreBuffers};
 use crate::point::scratch::Second;
+use crate::pool::{cast, CLS, DECODE, GRIDS, POINTS, REG};
 use crate::post::decode::decode;
 pub use crate::post::decode::Detection;
 use crate::render::kpbev::{render_kpbev, KpbevBuffers, KpbevLayers};
@@ -289,13 +291,15 @@ impl<'a> Detector<'a> {
         };
         let weights = Weights::new(&*per.weights, &*per.biases);
         let mut wc = WeightCursor::new(plan, weights);
-        let mut grids = per.grids;
         let mut grid_mask = per.grid_mask;
-        let phase = per.phase;
+        let pool = per.pool;
+        let place = &sizes.place;
 
-        // Point stages.
+        // Point stages: their scratch and the grids they render, side by side in the pool.
         {
-            let mut pc = Carver::new(&mut *phase);
+            let [points, g0, g1, g2, g3] = place.split(&mut *pool, [POINTS, GRIDS[0], GRIDS[1], GRIDS[2], GRIDS[3]])?;
+            let mut grids: [&mut [T]; 4] = [cast(g0)?, cast(g1)?, cast(g2)?, cast(g3)?];
+            let mut pc = Carver::new(points);
             let mut pp = carve_points::<T>(&mut pc, &sizes)?;
             let cp = sizes.point_channels;
             let n = aggregate(&store, sizes.sensors, &cfg, t_ref, pose, pp.pos, pp.feat, cp, &mut stats);
@@ -400,30 +404,30 @@ impl<'a> Detector<'a> {
 
         // CNN stages.
         let tb = now();
-        let mut cc = Carver::new(&mut *phase);
-        let mut cnn = carve_cnn(&mut cc, &sizes)?;
-        let g: [&[T]; 4] = [&*grids[0], &*grids[1], &*grids[2], &*grids[3]];
         let th;
         if let Some(plugin) = self.backbone.as_deref_mut() {
-            let (cls, reg) = head_maps(&mut cnn.maps);
-            plugin.forward(&cfg, T::grids(g), cls, reg)?;
+            let [g0, g1, g2, g3, cls, reg] =
+                place.split(&mut *pool, [GRIDS[0], GRIDS[1], GRIDS[2], GRIDS[3], CLS, REG])?;
+            let g: [&[T]; 4] = [cast(g0)?, cast(g1)?, cast(g2)?, cast(g3)?];
+            plugin.forward(&cfg, T::grids(g), cast(cls)?, cast(reg)?)?;
             th = now();
             times.backbone_ns = th.saturating_sub(tb);
         } else {
             let ex = Exec { fork: self.fork, sparse: !self.dense };
-            let view = |i: usize| View { x: g[i], mask: &*grid_mask[i], bg: &ZERO_BG };
-            let gv = [view(0), view(1), view(2), view(3)];
+            let mut marks = per.marks;
+            let [m0, m1, m2, m3] = &grid_mask;
+            let mut maps = Maps { pool: &mut *pool, place, marks: &mut marks, grid_mask: [&**m0, &**m1, &**m2, &**m3] };
             for section in [Section::Backbone, Section::Fpn] {
-                execute(plan, plan.section(section), &weights, &gv, &mut cnn.maps, ex)?;
+                execute(plan, section, &weights, &mut maps, ex)?;
             }
             th = now();
             times.backbone_ns = th.saturating_sub(tb);
-            execute(plan, plan.section(Section::Heads), &weights, &gv, &mut cnn.maps, ex)?;
+            execute(plan, Section::Heads, &weights, &mut maps, ex)?;
         }
         let tn = now();
         times.heads_ns = tn.saturating_sub(th);
-        let (cls, reg) = head_maps(&mut cnn.maps);
-        let kept = decode(&cfg, cls, reg, cnn.decode, out, &mut stats);
+        let [cls, reg, dec] = place.split(&mut *pool, [CLS, REG, DECODE])?;
+        let kept = decode(&cfg, cast(cls)?, cast(reg)?, carve_decode(&mut Carver::new(dec), &sizes)?, out, &mut stats);
         let te = now();
         times.nms_ns = te.saturating_sub(tn);
         times.total_ns = te.saturating_sub(t0);
@@ -438,15 +442,7 @@ impl<'a> Detector<'a> {
         let sizes = self.sizes;
         let mut c = Carver::new(&mut *self.arena);
         let per = carve_persistent::<u8>(&mut c, &sizes).ok()?;
-        let mut cc = Carver::new(per.phase);
-        let cnn = carve_cnn(&mut cc, &sizes).ok()?;
-        let [cls, reg, ..] = cnn.maps;
-        Some((&*cls.x, &*reg.x))
+        let [cls, reg] = sizes.place.split(per.pool, [CLS, REG]).ok()?;
+        Some((&*cast(cls).ok()?, &*cast(reg).ok()?))
     }
-}
-
-/// The classification and regression maps: the first two slots ([`Slot::ALL`]).
-fn head_maps<'m>(maps: &'m mut [Map<'_>; SLOTS]) -> (&'m mut [f32], &'m mut [f32]) {
-    let [cls, reg, ..] = maps;
-    (&mut *cls.x, &mut *reg.x)
 }

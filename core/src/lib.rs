@@ -43,6 +43,7 @@ mod num;
 mod par;
 #[allow(missing_docs)] // internal (see `internal` below): documented where it helps
 mod point;
+mod pool;
 mod post;
 #[allow(missing_docs)] // internal (see `internal` below): documented where it helps
 mod render;
@@ -111,6 +112,10 @@ pub mod internal {
     #[allow(missing_docs)]
     pub mod point {
         pub use crate::point::*;
+    }
+    #[allow(missing_docs)]
+    pub mod pool {
+        pub use crate::pool::*;
     }
     #[allow(missing_docs)]
     pub mod post {

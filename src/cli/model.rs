@@ -6,6 +6,8 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::{Subcommand, ValueEnum};
 use kpbev::model_file::{config_json, new_random_model, preset_config, Dtype};
+use kpbev_core::internal::arena::Sizes;
+use kpbev_core::internal::pool::Placement;
 use kpbev_core::plan::{Op, Plan, Slot};
 use kpbev_core::{arena_bytes, Capacities, Detector, GridKind, Preset, Size};
 
@@ -126,8 +128,32 @@ fn info(a: InfoArgs, ctx: &Ctx) -> Result<()> {
         }
     }
     writeln!(out, "arena bytes for {sensors} sensors x {sweeps} sweeps x {points} points, 500 detections: {need}")?;
+    let dtype = match det.precision() {
+        kpbev_core::Precision::F32 => kpbev_core::WeightDtype::F32,
+        kpbev_core::Precision::F16 => kpbev_core::WeightDtype::F16,
+    };
+    let place = Sizes::new(det.config(), det.plan(), &caps, dtype)?.place;
+    writeln!(
+        out,
+        "  of which the frame pool: {} (the most alive at one step: {}; buffers: {})",
+        place.pool_bytes(),
+        place.peak_bytes(),
+        place.placed().len()
+    )?;
     if slots {
         write_plan(&mut out, det.plan())?;
+        write_pool(&mut out, &place)?;
+    }
+    Ok(())
+}
+
+/// The pool's buffers: what, the steps alive (0 = point stages, k + 1 = op k, last = decoding),
+/// offset and bytes.
+fn write_pool(out: &mut impl Write, place: &Placement) -> Result<()> {
+    writeln!(out, "pool buffers (steps alive, byte offset, bytes):")?;
+    for b in place.placed().iter().filter(|b| b.bytes > 0) {
+        let what = format!("{:?}", b.what);
+        writeln!(out, "  {what:<20} {:>3}..={:<3} {:>10} {:>10}", b.first, b.last, b.start, b.bytes)?;
     }
     Ok(())
 }

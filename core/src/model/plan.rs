@@ -463,13 +463,18 @@ impl Plan {
         prefix(&self.ops, self.n_ops, "plan: more ops than its capacity")
     }
 
-    /// The ops of one section of the CNN.
-    pub fn section(&self, s: Section) -> &[Op] {
-        let r = match s {
+    /// The indices in [`Plan::ops`] of one section of the CNN.
+    pub fn section_range(&self, s: Section) -> Range<usize> {
+        match s {
             Section::Backbone => 0..self.fpn_at,
             Section::Fpn => self.fpn_at..self.heads_at,
             Section::Heads => self.heads_at..self.n_ops,
-        };
+        }
+    }
+
+    /// The ops of one section of the CNN.
+    pub fn section(&self, s: Section) -> &[Op] {
+        let r = self.section_range(s);
         let ops = self.ops();
         debug_assert!(r.start <= r.end && r.end <= ops.len(), "plan: a section outside the ops");
         ops.get(r).unwrap_or_default()

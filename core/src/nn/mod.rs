@@ -7,5 +7,6 @@ pub mod conv_tiled;
 pub mod dispatch;
 pub mod execute;
 pub mod linear;
+pub mod maps;
 pub mod sparse;
 pub mod upsample;

@@ -1,6 +1,6 @@
 //! Nearest-neighbour ×2 upsampling (the FPN's step up, SPEC 6), of values and of a map's mask.
 
-use crate::nn::sparse::{Exec, Map};
+use crate::nn::sparse::{Exec, Map, View};
 
 /// `dst [c, 2h, 2w]` = nearest ×2 upsampling of `src [c, h, w]` (activations, or a map's
 /// one-channel mask). Rows that do not fit either slice are left out.
@@ -18,7 +18,7 @@ pub fn upsample2<T: Copy>(src: &[T], c: usize, h: usize, w: usize, dst: &mut [T]
 }
 
 /// [`upsample2`] of a map: its mask too (sparse), the same background.
-pub fn upsample_map(src: &Map<'_>, c: usize, h: usize, w: usize, dst: &mut Map<'_>, ex: Exec<'_>) {
+pub fn upsample_map(src: View<'_>, c: usize, h: usize, w: usize, dst: &mut Map<'_>, ex: Exec<'_>) {
     upsample2(src.x, c, h, w, dst.x);
     if ex.sparse {
         if src.mask.len() < h * w || dst.mask.len() < 4 * h * w || src.bg.len() < c || dst.bg.len() < c {
