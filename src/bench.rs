@@ -16,6 +16,7 @@ use kpbev_gpu::{plan::Op, GpuTimes, WgpuBackbone};
 use crate::astyx;
 use crate::demo::{percentile, Mono};
 use crate::nuscenes::rig::{self, RigFrame};
+use crate::worst_case::{self, Layout};
 
 /// Where the CNN runs (`kpbev bench --backend`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -25,7 +26,21 @@ pub enum Backend {
 }
 
 /// Picks one stage's time out of [`StageTimes`].
-type StageOf = dyn Fn(&StageTimes) -> u64;
+type StageOf = fn(&StageTimes) -> u64;
+
+/// The report's rows: every stage, then the total (last).
+const STAGES: [(&str, StageOf); 10] = [
+    ("aggregation", |t| t.aggregation_ns),
+    ("preprocessing", |t| t.preprocessing_ns),
+    ("render scale 0", |t| t.rendering_ns[0]),
+    ("render scale 1", |t| t.rendering_ns[1]),
+    ("render scale 2", |t| t.rendering_ns[2]),
+    ("render scale 3", |t| t.rendering_ns[3]),
+    ("backbone+fpn", |t| t.backbone_ns),
+    ("heads", |t| t.heads_ns),
+    ("decode+nms", |t| t.nms_ns),
+    ("total", |t| t.total_ns),
+];
 
 /// Picks one host-side phase out of [`GpuTimes`].
 #[cfg(feature = "gpu")]
@@ -117,12 +132,7 @@ pub fn bench(model: &[u8], input: &Input, o: Options) -> Result<String, String> 
         det.set_fork(t);
     }
     det.set_dense(dense);
-    let threads = match (two_threads, dense) {
-        (false, false) => "one thread, sparse",
-        (true, false) => "two threads, sparse",
-        (false, true) => "one thread, dense",
-        (true, true) => "two threads, dense",
-    };
+    let threads = threads_label(o);
     match backend {
         Backend::Cpu => {
             let times = run_frames(&mut det, pts, repeat, caps.max_detections)?;
@@ -178,31 +188,84 @@ fn run_frames(
     Ok(times)
 }
 
+/// How the CPU ran, for the report.
+fn threads_label(o: Options) -> &'static str {
+    match (o.two_threads, o.dense) {
+        (false, false) => "one thread, sparse",
+        (true, false) => "two threads, sparse",
+        (false, true) => "one thread, dense",
+        (true, true) => "two threads, dense",
+    }
+}
+
 /// p50 / p99 / max of every stage.
 fn stage_table(times: &[StageTimes], arena: usize, threads: &str) -> String {
-    let stat = |f: &StageOf| {
-        let mut v: Vec<f64> = times.iter().map(|t| f(t) as f64 / 1e6).collect();
-        ms_stats(&mut v)
-    };
     let mut t = format!("{} frames, arena {arena} bytes, {threads}\n", times.len());
     t.push_str(&format!("{:<16} {:>10} {:>10} {:>10}\n", "stage (ms)", "p50", "p99", "max"));
-    let rows: [(&str, &StageOf); 10] = [
-        ("aggregation", &|t| t.aggregation_ns),
-        ("preprocessing", &|t| t.preprocessing_ns),
-        ("render scale 0", &|t| t.rendering_ns[0]),
-        ("render scale 1", &|t| t.rendering_ns[1]),
-        ("render scale 2", &|t| t.rendering_ns[2]),
-        ("render scale 3", &|t| t.rendering_ns[3]),
-        ("backbone+fpn", &|t| t.backbone_ns),
-        ("heads", &|t| t.heads_ns),
-        ("decode+nms", &|t| t.nms_ns),
-        ("total", &|t| t.total_ns),
-    ];
-    for (name, f) in rows {
-        let (p50, p99, max) = stat(f);
+    for (name, f) in STAGES {
+        let (p50, p99, max) = stage_stats(times, f);
         t.push_str(&format!("{name:<16} {p50:>10.3} {p99:>10.3} {max:>10.3}\n"));
     }
     t
+}
+
+/// p50 / p99 / max of one stage, in ms.
+fn stage_stats(times: &[StageTimes], f: StageOf) -> (f64, f64, f64) {
+    let mut v: Vec<f64> = times.iter().map(|t| f(t) as f64 / 1e6).collect();
+    ms_stats(&mut v)
+}
+
+/// The worst-case frames of `caps` (`crate::worst_case`), each run `repeat` times on the CPU,
+/// and decoding at its worst: their stage tables and the bound, the sum over the stages of the
+/// larger of the two frames' maxima (decode+nms: of the crafted maps' too). A frame can take
+/// longer than each worst frame only by noise (the stages' loops are bounded by the same
+/// capacities, docs/safety.md), so the bound is what an integrator budgets.
+pub fn worst_case(model: &[u8], caps: Capacities, o: Options) -> Result<String, String> {
+    if o.backend != Backend::Cpu {
+        return Err("--worst-case runs on the CPU backend".into());
+    }
+    let need = arena_bytes(model, &caps).map_err(|e| e.to_string())?;
+    let mut arena = vec![0u8; need];
+    let clock = Mono(Instant::now());
+    let two = if o.two_threads { Some(crate::threads::TwoThreads::new()?) } else { None };
+    let mut det = Detector::new(model, &caps, &mut arena).map_err(|e| e.to_string())?;
+    det.set_clock(&clock);
+    if let Some(t) = &two {
+        det.set_fork(t);
+    }
+    det.set_dense(o.dense);
+    let cfg = *det.config();
+    let threads = threads_label(o);
+    let mut report = String::new();
+    let mut bound = [0f64; STAGES.len() - 1];
+    for layout in Layout::ALL {
+        let f = worst_case::frame(&cfg, &caps, layout);
+        let times = run_frames(&mut det, std::slice::from_ref(&f), o.repeat, caps.max_detections)?;
+        let s = *det.stats();
+        report.push_str(&format!(
+            "worst case, {}: {} points, anchors {:?}, {} neighbour lists truncated\n",
+            layout.describe(),
+            s.points_used,
+            &s.anchors[..cfg.num_scales()],
+            s.neighbor_lists_truncated
+        ));
+        report.push_str(&stage_table(&times, need, threads));
+        for (b, (_, f)) in bound.iter_mut().zip(STAGES) {
+            *b = b.max(stage_stats(&times, f).2);
+        }
+    }
+    let d = worst_case::decode_worst(&cfg, &caps, (o.repeat as usize).max(20));
+    let (p50, _, max) = ms_stats(&mut d.ms.clone());
+    report.push_str(&format!(
+        "decode+nms at its worst (crafted head maps): {} candidates, {} into NMS, {} kept: p50 {p50:.3} ms, max {max:.3} ms\n",
+        d.candidates, d.before_nms, d.kept
+    ));
+    if let Some(b) = bound.last_mut() {
+        *b = b.max(max);
+    }
+    let total: f64 = bound.iter().sum();
+    report.push_str(&format!("worst-case bound ({threads}): {total:.3} ms (per stage the larger max of the two frames, decode+nms at its worst)\n"));
+    Ok(report)
 }
 
 /// Host-side GPU phases and per-op GPU times (p50 over `samples`).

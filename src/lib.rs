@@ -21,5 +21,6 @@ pub mod rng;
 pub mod sim;
 pub mod threads;
 pub mod vod;
+pub mod worst_case;
 
 pub use kpbev_core as core;

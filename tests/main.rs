@@ -25,3 +25,4 @@ mod nuscenes_reader;
 mod properties;
 mod sim;
 mod vod_reader;
+mod worst_case;

@@ -45,6 +45,11 @@ pub struct Args {
     /// implementation to run the same frames (benches/compare.py).
     #[arg(long)]
     sweeps_json: Option<PathBuf>,
+    /// Also run the frames that fill every capacity of the input's detector (`kpbev::worst_case`:
+    /// all sensors, sweeps and points, one point a cell, spread and packed) and decoding at its
+    /// worst, each stage's times and the bound (CPU).
+    #[arg(long)]
+    worst_case: bool,
 }
 
 pub fn run(a: Args, ctx: &Ctx) -> Result<()> {
@@ -81,5 +86,11 @@ pub fn run(a: Args, ctx: &Ctx) -> Result<()> {
     let r = kpbev::bench::bench(&bytes, &input, o).msg().with_context(|| a.model.display().to_string())?;
     p.finish();
     write!(out, "{r}")?;
+    if a.worst_case {
+        let p = ctx.progress("worst case", 0);
+        let w = kpbev::bench::worst_case(&bytes, input.caps, o).msg()?;
+        p.finish();
+        write!(out, "{w}")?;
+    }
     Ok(())
 }
