@@ -11,10 +11,14 @@ the reference aggregates those same sweeps). Per stage and end to end, medians o
   as its `forward` runs them, with `torch.set_num_threads(T)`;
 - ONNX Runtime: backbone + FPN + heads exported from the reference (opset 17), one session
   with `intra_op_num_threads = T`; its end to end is the reference's aggregation, rendering and
-  decoding around ORT's CNN (what ORT can run of this network).
+  decoding around ORT's CNN (what ORT can run of this network);
+- the deployer's row: what a deployer would build from ORT, ORT's CNN (with the copy of the
+  grids into its inputs) inside the core's own aggregation, point stages and decoding (the
+  core's per-stage medians plus ORT's), so the reference's Python decoding is out of it.
 Also the CNN's FLOPs (2 · c_in · c_out · k² · H_out · W_out summed over every conv) and this
 machine's measured FMA peak (`kpbev bench --peak`). The last line is
-`speedup vs pytorch: X.XX, vs onnxruntime: Y.YY` (end-to-end medians, theirs / the core's)."""
+`speedup vs pytorch: X.XX, vs onnxruntime: Y.YY, vs core + onnxruntime CNN: Z.ZZ` (end-to-end
+medians, theirs / the core's; Z is the headline: the same pipeline with only the CNN swapped)."""
 
 from __future__ import annotations
 
@@ -183,7 +187,7 @@ def main() -> None:
     sess = ort.InferenceSession(buf.getvalue(), so, providers=["CPUExecutionProvider"])
     names = [i.name for i in sess.get_inputs()]
 
-    t = {k: [] for k in ("aggregation", "render", "cnn", "decode", "total", "ort cnn", "ort total")}
+    t = {k: [] for k in ("aggregation", "render", "cnn", "decode", "total", "ort feed", "ort cnn", "ort total")}
     with torch.inference_mode():
         cnn = Cnn(net)
         for p in frames[:2]:  # warm-up
@@ -206,7 +210,7 @@ def main() -> None:
                 sess.run(None, feed)
                 t6 = time.perf_counter()
                 for k, v in (("aggregation", t1 - t0), ("render", t2 - t1), ("cnn", t3 - t2), ("decode", t4 - t3),
-                             ("total", t4 - t0), ("ort cnn", t6 - t5),
+                             ("total", t4 - t0), ("ort feed", t5 - t4), ("ort cnn", t6 - t5),
                              ("ort total", (t1 - t0) + (t2 - t1) + (t6 - t5) + (t4 - t3))):
                     t[k].append(v)
 
@@ -232,7 +236,11 @@ def main() -> None:
     if c["cnn"] > 0:
         print(f"CNN core sparse: {c['cnn']:.3f} ms, {cd['cnn'] / c['cnn']:.2f}x faster than dense "
               f"(dense-equivalent {flops / (c['cnn'] * 1e-3) / 1e9:.1f} GFLOP/s)")
-    print(f"speedup vs pytorch: {pt['total'] / c['total']:.2f}, vs onnxruntime: {pt['ort total'] / c['total']:.2f}")
+    deployer = c["aggregation"] + c["render"] + c["decode"] + pt["ort feed"] + pt["ort cnn"]
+    print(f"deployer's row (core aggregation + point stages + decode, ORT's CNN and its input copy): "
+          f"{deployer:.3f} ms against the core's {c['total']:.3f} ms")
+    print(f"speedup vs pytorch: {pt['total'] / c['total']:.2f}, vs onnxruntime: {pt['ort total'] / c['total']:.2f}, "
+          f"vs core + onnxruntime CNN: {deployer / c['total']:.2f}")
 
 
 if __name__ == "__main__":

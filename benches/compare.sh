@@ -2,7 +2,8 @@
 # One command for issue 7's comparison: builds `kpbev` for this CPU (-C target-cpu=native,
 # into target/native), makes .venv-bench (torch, onnx, onnxruntime; scripts/bench-venv.sh) and
 # runs benches/compare.py on the same model and frames for the core, PyTorch eager and ONNX
-# Runtime. The last line: `speedup vs pytorch: X.XX, vs onnxruntime: Y.YY`.
+# Runtime. The last line: `speedup vs pytorch: X.XX, vs onnxruntime: Y.YY, vs core + onnxruntime CNN: Z.ZZ`
+# (Z, the headline: the core's own pipeline with only the CNN on ORT).
 # Usage: bash benches/compare.sh [--model M] [--frames A..B] [--repeat N] [--threads 1|2]
 #        [--nuscenes-files DIR]   (real nuScenes radar files as 5 radars x 5 sweeps instead of Astyx)
 set -euo pipefail

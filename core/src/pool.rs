@@ -139,14 +139,7 @@ impl Placement {
     pub fn new(plan: &Plan, ext: &Extents, sharing: Sharing) -> Result<Placement, Error> {
         let ops = plan.ops();
         let last_step = u16::try_from(ops.len() + 1).map_err(|_| too_many())?;
-        let mut p = Placement {
-            bufs: [Placed::NONE; MAX_BUFFERS],
-            n: 0,
-            operands: [[0; 2]; MAX_OPS],
-            last_step,
-            pool: 0,
-            peak: 0,
-        };
+        let mut p = Placement { last_step, ..Placement::EMPTY };
         // The fixed buffers first, at the indices of `POINTS`, `DECODE`, `GRIDS`, `CLS`, `REG`.
         p.push(Buffer::Points, 0, 0, ext.points)?;
         p.push(Buffer::Decode, last_step, last_step, ext.decode)?;
@@ -165,16 +158,16 @@ impl Placement {
             let mut ids = [0u16; 2];
             for (id, u) in ids.iter_mut().zip([src, dst]) {
                 *id = match u.what {
-                    Use::Grid(g) if (g as usize) < MAX_SCALES => {
-                        let i = 2 + g as usize;
-                        let b = p.bufs.get_mut(i).ok_or_else(too_many)?;
+                    Input::Grid(g) => {
+                        let past = || Error::internal("pool: a grid past the scales");
+                        let i = *GRIDS.get(g as usize).ok_or_else(past)?;
+                        let b = p.bufs.get_mut(i).ok_or_else(past)?;
                         b.last = b.last.max(step);
                         i as u16
                     }
-                    Use::Grid(_) => return Err(Error::internal("pool: a grid past the scales")),
-                    Use::Slot(Slot::Cls) => CLS as u16,
-                    Use::Slot(Slot::Reg) => REG as u16,
-                    Use::Slot(s) => {
+                    Input::Slot(Slot::Cls) => CLS as u16,
+                    Input::Slot(Slot::Reg) => REG as u16,
+                    Input::Slot(s) => {
                         let cur =
                             open.get_mut(s.index()).ok_or_else(|| Error::internal("pool: a slot out of range"))?;
                         match *cur {
@@ -333,18 +326,11 @@ pub fn cast<T: Pod>(bytes: &mut [u8]) -> Result<&mut [T], Error> {
     bytemuck::try_cast_slice_mut(bytes).map_err(|_| Error::internal("pool: a buffer is misaligned"))
 }
 
-/// What an op touches: a grid or a slot.
-#[derive(Clone, Copy)]
-enum Use {
-    Grid(u8),
-    Slot(Slot),
-}
-
-/// One operand of an op: what, how many f32 values (or grid elements) it touches from the
-/// start, and whether the op overwrites it whole (so its old values are dead).
+/// One operand of an op: what, how many f32 values of a slot it touches from the start (0
+/// for a grid: its size is fixed), and whether the op overwrites it whole (its old values dead).
 #[derive(Clone, Copy)]
 struct Operand {
-    what: Use,
+    what: Input,
     values: usize,
     overwrites: bool,
 }
@@ -352,11 +338,11 @@ struct Operand {
 /// The source and the destination of `op`, with their extents.
 fn uses(op: &Op) -> Result<[Operand; 2], Error> {
     let m = |a: usize, b: usize| a.checked_mul(b).ok_or_else(Error::overflow);
-    let slot = |s: Slot, values: usize, overwrites: bool| Operand { what: Use::Slot(s), values, overwrites };
+    let slot = |s: Slot, values: usize, overwrites: bool| Operand { what: Input::Slot(s), values, overwrites };
     Ok(match *op {
         Op::Conv(c) => {
             let src = match c.src {
-                Input::Grid(g) => Operand { what: Use::Grid(g), values: 0, overwrites: false },
+                Input::Grid(g) => Operand { what: Input::Grid(g), values: 0, overwrites: false },
                 Input::Slot(s) => slot(s, m(c.c_in, m(c.h, c.w)?)?, false),
             };
             [src, slot(c.dst, m(c.c_out, c.out_cells)?, !c.accumulate)]
@@ -367,7 +353,7 @@ fn uses(op: &Op) -> Result<[Operand; 2], Error> {
         }
         Op::Concat { scale, dst, at, channels, cells } => {
             let end = at.checked_add(channels).ok_or_else(Error::overflow)?;
-            [Operand { what: Use::Grid(scale), values: 0, overwrites: false }, slot(dst, m(end, cells)?, false)]
+            [Operand { what: Input::Grid(scale), values: 0, overwrites: false }, slot(dst, m(end, cells)?, false)]
         }
         Op::Upsample { src, dst, channels, h, w } => {
             let n = m(channels, m(h, w)?)?;
@@ -378,4 +364,56 @@ fn uses(op: &Op) -> Result<[Operand; 2], Error> {
             [slot(src, e(from)?, false), slot(dst, e(to)?, false)]
         }
     })
+}
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use super::*;
+    use crate::model::config::{Config, GridKind, Preset, Size};
+
+    fn placement(sharing: Sharing) -> Placement {
+        let cfg = Config::preset(Preset::KpPillarsBevMs, GridKind::Nuscenes, Size::Paper);
+        let plan = Plan::new(&cfg).unwrap();
+        let ext = Extents { points: 1000, grids: [4000, 1000, 256, 64], decode: 300, heads: [640, 1280] };
+        Placement::new(&plan, &ext, sharing).unwrap()
+    }
+
+    #[test]
+    fn without_sharing_every_buffer_has_its_own_bytes() {
+        let p = placement(Sharing::None);
+        let sum: usize = p.placed().iter().map(Placed::padded).sum();
+        assert_eq!(p.pool_bytes(), sum);
+        let s = placement(Sharing::Lifetimes);
+        assert!(s.pool_bytes() < sum / 2, "{} of {sum}", s.pool_bytes());
+        assert!(s.pool_bytes() >= s.peak_bytes());
+    }
+
+    #[test]
+    fn split_gives_disjoint_buffers_in_the_order_asked() {
+        let p = placement(Sharing::None);
+        let mut pool = std::vec![0u8; p.pool_bytes()];
+        let [reg, cls] = p.split(&mut pool, [REG, CLS]).unwrap();
+        assert_eq!((reg.len(), cls.len()), (1280, 640));
+        reg.fill(1);
+        cls.fill(2);
+    }
+
+    #[cfg(debug_assertions)]
+    #[test]
+    #[should_panic(expected = "two buffers of one op overlap")]
+    fn split_refuses_the_same_buffer_twice() {
+        let p = placement(Sharing::None);
+        let mut pool = std::vec![0u8; p.pool_bytes()];
+        let _ = p.split(&mut pool, [CLS, CLS]);
+    }
+
+    #[cfg(not(debug_assertions))]
+    #[test]
+    fn split_refuses_the_same_buffer_twice() {
+        let p = placement(Sharing::None);
+        let mut pool = std::vec![0u8; p.pool_bytes()];
+        assert!(matches!(p.split(&mut pool, [CLS, CLS]), Err(Error::Internal { .. })));
+        assert!(matches!(p.split(&mut [0u8; 64], [CLS]), Err(Error::Internal { .. })));
+    }
 }
