@@ -135,7 +135,7 @@ fn info(a: InfoArgs, ctx: &Ctx) -> Result<()> {
     let place = Sizes::new(det.config(), det.plan(), &caps, dtype)?.place;
     writeln!(
         out,
-        "  of which the frame pool: {} (the most alive at one step: {}; buffers: {})",
+        "of which the frame pool: {} (the most alive at one step: {}; buffers: {})",
         place.pool_bytes(),
         place.peak_bytes(),
         place.placed().len()
