@@ -76,6 +76,8 @@ pub struct Options {
     pub two_threads: bool,
     /// Every cell computed ([`Detector::set_dense`]) instead of the sparse default.
     pub dense: bool,
+    /// Also the frames that fill the input's capacities and the bound ([`worst_frames`]; CPU).
+    pub worst_case: bool,
 }
 
 /// The frames a benchmark runs, read once, and the capacities they need.
@@ -119,7 +121,7 @@ impl Input {
 
 /// Runs the benchmark and returns the report.
 pub fn bench(model: &[u8], input: &Input, o: Options) -> Result<String, String> {
-    let Options { repeat, backend, two_threads, dense } = o;
+    let Options { repeat, backend, two_threads, dense, worst_case } = o;
     let caps = input.caps;
     let need = arena_bytes(model, &caps).map_err(|e| e.to_string())?;
     let pts = &input.frames;
@@ -136,8 +138,13 @@ pub fn bench(model: &[u8], input: &Input, o: Options) -> Result<String, String> 
     match backend {
         Backend::Cpu => {
             let times = run_frames(&mut det, pts, repeat, caps.max_detections)?;
-            Ok(stage_table(&times, need, threads))
+            let mut r = stage_table(&times, need, threads);
+            if worst_case {
+                r.push_str(&worst_frames(&mut det, &caps, o, need)?);
+            }
+            Ok(r)
         }
+        Backend::Wgpu if worst_case => Err("--worst-case runs on the CPU backend".into()),
         #[cfg(feature = "gpu")]
         Backend::Wgpu => {
             let mut g = WgpuBackbone::new(model).map_err(|e| e.to_string())?;
@@ -215,32 +222,19 @@ fn stage_stats(times: &[StageTimes], f: StageOf) -> (f64, f64, f64) {
     ms_stats(&mut v)
 }
 
-/// The worst-case frames of `caps` (`crate::worst_case`), each run `repeat` times on the CPU,
+/// The worst-case frames of `caps` (`crate::worst_case`) on `det`, each run `repeat` times,
 /// and decoding at its worst: their stage tables and the bound, the sum over the stages of the
 /// larger of the two frames' maxima (decode+nms: of the crafted maps' too). A frame can take
 /// longer than each worst frame only by noise (the stages' loops are bounded by the same
 /// capacities, docs/safety.md), so the bound is what an integrator budgets.
-pub fn worst_case(model: &[u8], caps: Capacities, o: Options) -> Result<String, String> {
-    if o.backend != Backend::Cpu {
-        return Err("--worst-case runs on the CPU backend".into());
-    }
-    let need = arena_bytes(model, &caps).map_err(|e| e.to_string())?;
-    let mut arena = vec![0u8; need];
-    let clock = Mono(Instant::now());
-    let two = if o.two_threads { Some(crate::threads::TwoThreads::new()?) } else { None };
-    let mut det = Detector::new(model, &caps, &mut arena).map_err(|e| e.to_string())?;
-    det.set_clock(&clock);
-    if let Some(t) = &two {
-        det.set_fork(t);
-    }
-    det.set_dense(o.dense);
+fn worst_frames(det: &mut Detector<'_>, caps: &Capacities, o: Options, need: usize) -> Result<String, String> {
     let cfg = *det.config();
     let threads = threads_label(o);
     let mut report = String::new();
     let mut bound = [0f64; STAGES.len() - 1];
     for layout in Layout::ALL {
-        let f = worst_case::frame(&cfg, &caps, layout);
-        let times = run_frames(&mut det, std::slice::from_ref(&f), o.repeat, caps.max_detections)?;
+        let f = worst_case::frame(&cfg, caps, layout);
+        let times = run_frames(det, std::slice::from_ref(&f), o.repeat, caps.max_detections)?;
         let s = *det.stats();
         report.push_str(&format!(
             "worst case, {}: {} points, anchors {:?}, {} neighbour lists truncated\n",
@@ -254,7 +248,7 @@ pub fn worst_case(model: &[u8], caps: Capacities, o: Options) -> Result<String, 
             *b = b.max(stage_stats(&times, f).2);
         }
     }
-    let d = worst_case::decode_worst(&cfg, &caps, (o.repeat as usize).max(20));
+    let d = worst_case::decode_worst(&cfg, caps, (o.repeat as usize).max(20));
     let (p50, _, max) = ms_stats(&mut d.ms.clone());
     report.push_str(&format!(
         "decode+nms at its worst (crafted head maps): {} candidates, {} into NMS, {} kept: p50 {p50:.3} ms, max {max:.3} ms\n",

@@ -56,9 +56,20 @@ fn worst_case_frames_fill_the_capacities() {
 #[test]
 fn the_worst_case_report_has_both_frames_and_the_bound() {
     let caps = Capacities { max_sensors: 1, sweeps_per_sensor: 2, max_points_per_sweep: 500, max_detections: 100 };
-    let (_, model) = &reduced_models()[5];
-    let o = kpbev::bench::Options { repeat: 1, backend: kpbev::bench::Backend::Cpu, two_threads: false, dense: false };
-    let r = kpbev::bench::worst_case(model, caps, o).unwrap();
+    let (preset, model) = &reduced_models()[5];
+    // The typical frame: the packed worst case at half the points (any frame would do).
+    let half = Capacities { max_points_per_sweep: 250, ..caps };
+    let typical = frame(&reduced_config(*preset), &half, Layout::Packed);
+    let input = kpbev::bench::Input { frames: vec![typical], caps };
+    let o = kpbev::bench::Options {
+        repeat: 1,
+        backend: kpbev::bench::Backend::Cpu,
+        two_threads: false,
+        dense: false,
+        worst_case: true,
+    };
+    let r = kpbev::bench::bench(model, &input, o).unwrap();
+    assert!(r.starts_with("1 frames"), "{r}");
     assert!(r.contains("worst case, spread") && r.contains("worst case, packed"), "{r}");
     assert!(r.contains("100 kept"), "{r}");
     let bound: f64 = r

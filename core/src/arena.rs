@@ -20,7 +20,7 @@ use crate::model::plan::{Plan, Slot, SlotSize, SLOTS};
 use crate::model::weights::WeightDtype;
 use crate::nn::maps::Marks;
 use crate::point::scratch::Scratch;
-use crate::pool::{Extents, Placement, Sharing};
+use crate::pool::{cast, Extents, Placement, Sharing};
 use crate::post::decode::DecodeBuffers;
 
 /// Alignment of every region.
@@ -260,13 +260,7 @@ pub struct Persistent<'b, T> {
 pub fn carve_persistent<'b, T: Pod>(c: &mut Carver<'b>, s: &Sizes) -> Result<Persistent<'b, T>, Error> {
     let slots = mul(s.sensors, s.rings)?;
     let elem = if s.f16 { 2 } else { 4 };
-    let typed = |c: &mut Carver<'b>, n: usize| -> Result<&'b mut [T], Error> {
-        let raw = c.take::<u8>(mul(n, elem)?)?;
-        if raw.is_empty() {
-            return Ok(&mut []);
-        }
-        bytemuck::try_cast_slice_mut(raw).map_err(|_| Error::internal("arena: a region is misaligned"))
-    };
+    let typed = |c: &mut Carver<'b>, n: usize| -> Result<&'b mut [T], Error> { cast(c.take::<u8>(mul(n, elem)?)?) };
     let meta = c.take(mul(slots, META_WORDS)?)?;
     let sensors = c.take(mul(s.sensors, SENSOR_WORDS)?)?;
     let points = c.take(mul(mul(slots, s.per_sweep)?, POINT_FLOATS)?)?;

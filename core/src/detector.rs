@@ -273,7 +273,7 @@ impl<'a> Detector<'a> {
 
     fn run<T: Elem>(&mut self, t_ref: u64, pose: &Pose, out: &mut [Detection]) -> Result<usize, Error> {
         let cfg = self.cfg;
-        let sizes = self.sizes;
+        let sizes = &self.sizes; // borrowed: it holds the placement (a few KiB)
         let plan = &self.plan;
         let clock = self.clock;
         let now = || clock.map_or(0, |c| c.now_ns());
@@ -281,7 +281,7 @@ impl<'a> Detector<'a> {
         let mut times = StageTimes::default();
         let t0 = now();
         let mut c = Carver::new(&mut *self.arena);
-        let per = carve_persistent::<T>(&mut c, &sizes)?;
+        let per = carve_persistent::<T>(&mut c, sizes)?;
         let store = SweepStore {
             meta: per.meta,
             sensors: per.sensors,
@@ -300,7 +300,7 @@ impl<'a> Detector<'a> {
             let [points, g0, g1, g2, g3] = place.split(&mut *pool, [POINTS, GRIDS[0], GRIDS[1], GRIDS[2], GRIDS[3]])?;
             let mut grids: [&mut [T]; 4] = [cast(g0)?, cast(g1)?, cast(g2)?, cast(g3)?];
             let mut pc = Carver::new(points);
-            let mut pp = carve_points::<T>(&mut pc, &sizes)?;
+            let mut pp = carve_points::<T>(&mut pc, sizes)?;
             let cp = sizes.point_channels;
             let n = aggregate(&store, sizes.sensors, &cfg, t_ref, pose, pp.pos, pp.feat, cp, &mut stats);
             let t1 = now();
@@ -427,7 +427,7 @@ impl<'a> Detector<'a> {
         let tn = now();
         times.heads_ns = tn.saturating_sub(th);
         let [cls, reg, dec] = place.split(&mut *pool, [CLS, REG, DECODE])?;
-        let kept = decode(&cfg, cast(cls)?, cast(reg)?, carve_decode(&mut Carver::new(dec), &sizes)?, out, &mut stats);
+        let kept = decode(&cfg, cast(cls)?, cast(reg)?, carve_decode(&mut Carver::new(dec), sizes)?, out, &mut stats);
         let te = now();
         times.nms_ns = te.saturating_sub(tn);
         times.total_ns = te.saturating_sub(t0);
@@ -439,9 +439,9 @@ impl<'a> Detector<'a> {
     /// The head maps of the last `detect` that reached the heads: classification logits
     /// `[num_classes, Hh, Wh]` and standardised regression `[groups · 6, Hh, Wh]`.
     pub fn head_maps(&mut self) -> Option<(&[f32], &[f32])> {
-        let sizes = self.sizes;
+        let sizes = &self.sizes; // borrowed: it holds the placement (a few KiB)
         let mut c = Carver::new(&mut *self.arena);
-        let per = carve_persistent::<u8>(&mut c, &sizes).ok()?;
+        let per = carve_persistent::<u8>(&mut c, sizes).ok()?;
         let [cls, reg] = sizes.place.split(per.pool, [CLS, REG]).ok()?;
         Some((&*cast(cls).ok()?, &*cast(reg).ok()?))
     }

@@ -168,23 +168,19 @@ impl Placement {
                     Input::Slot(Slot::Cls) => CLS as u16,
                     Input::Slot(Slot::Reg) => REG as u16,
                     Input::Slot(s) => {
+                        let bytes = u.values.checked_mul(4).ok_or_else(Error::overflow)?;
                         let cur =
                             open.get_mut(s.index()).ok_or_else(|| Error::internal("pool: a slot out of range"))?;
                         match *cur {
                             Some(i) if !u.overwrites => {
                                 let b = p.bufs.get_mut(i).ok_or_else(too_many)?;
                                 b.last = step;
-                                b.bytes = b.bytes.max(to_u32(u.values.checked_mul(4).ok_or_else(Error::overflow)?)?);
+                                b.bytes = b.bytes.max(to_u32(bytes)?);
                                 i as u16
                             }
                             _ => {
                                 let i = p.n;
-                                p.push(
-                                    Buffer::Slot(s),
-                                    step,
-                                    step,
-                                    u.values.checked_mul(4).ok_or_else(Error::overflow)?,
-                                )?;
+                                p.push(Buffer::Slot(s), step, step, bytes)?;
                                 *cur = Some(i);
                                 i as u16
                             }
@@ -271,20 +267,10 @@ impl Placement {
         self.peak
     }
 
-    /// The decoding step (ops are steps 1 ..= this − 1).
-    pub fn last_step(&self) -> u16 {
-        self.last_step
-    }
-
     /// The buffers op `k` of the plan reads and writes (indices into [`Placement::placed`]).
     pub fn operands(&self, k: usize) -> Result<[usize; 2], Error> {
         let [a, b] = *self.operands.get(k).ok_or_else(|| Error::internal("pool: an op past the plan"))?;
         Ok([a as usize, b as usize])
-    }
-
-    /// The buffer of `what` alive at `step`, if any.
-    pub fn find(&self, what: Buffer, step: u16) -> Option<usize> {
-        self.placed().iter().position(|b| b.what == what && b.first <= step && step <= b.last)
     }
 
     /// The buffers `ids` (indices into [`Placement::placed`]) as disjoint byte slices of

@@ -80,17 +80,12 @@ pub fn run(a: Args, ctx: &Ctx) -> Result<()> {
         backend: a.backend,
         two_threads: a.threads == 2,
         dense: a.dense,
+        worst_case: a.worst_case,
     };
     let label = format!("bench ({} frames x {})", input.frames.len(), o.repeat);
     let p = ctx.progress(&label, 0);
     let r = kpbev::bench::bench(&bytes, &input, o).msg().with_context(|| a.model.display().to_string())?;
     p.finish();
     write!(out, "{r}")?;
-    if a.worst_case {
-        let p = ctx.progress("worst case", 0);
-        let w = kpbev::bench::worst_case(&bytes, input.caps, o).msg()?;
-        p.finish();
-        write!(out, "{w}")?;
-    }
     Ok(())
 }

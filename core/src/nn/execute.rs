@@ -4,7 +4,7 @@
 //! of op runs on the CPU.
 
 use crate::error::Error;
-use crate::model::plan::{Input, Op, Plan, Section, Slot};
+use crate::model::plan::{Op, Plan, Section};
 use crate::model::weights::Weights;
 use crate::nn::conv::ConvShape;
 use crate::nn::maps::{Maps, Source};
@@ -28,25 +28,25 @@ pub fn execute<T: Elem>(
             Op::Conv(c) => {
                 let layer = weights.conv(plan, &c)?;
                 let shape = ConvShape { h: c.h, w: c.w, k: c.k, stride: c.stride };
-                match maps.operands::<T>(k, c.src, c.dst)? {
+                match maps.operands::<T>(k)? {
                     (Source::Grid(g), mut dst) => conv(g, shape, &layer, &mut dst, c.accumulate, c.relu, ex),
                     (Source::Slot(s), mut dst) => conv(s, shape, &layer, &mut dst, c.accumulate, c.relu, ex),
                 }
             }
-            Op::Copy { src, dst, channels, cells } => {
-                let (s, mut d) = slot_pair::<T>(maps, k, src, dst)?;
+            Op::Copy { channels, cells, .. } => {
+                let (s, mut d) = slot_pair::<T>(maps, k)?;
                 copy(s, channels * cells, cells, channels, &mut d, ex);
             }
-            Op::Concat { scale, dst, at, channels, cells } => match maps.operands::<T>(k, Input::Grid(scale), dst)? {
+            Op::Concat { at, channels, cells, .. } => match maps.operands::<T>(k)? {
                 (Source::Grid(g), mut d) => concat(g, channels, cells, at, &mut d, ex),
                 _ => return Err(Error::internal("execute: a concat reads no grid")),
             },
-            Op::Upsample { src, dst, channels, h, w } => {
-                let (s, mut d) = slot_pair::<T>(maps, k, src, dst)?;
+            Op::Upsample { channels, h, w, .. } => {
+                let (s, mut d) = slot_pair::<T>(maps, k)?;
                 upsample_map(s, channels, h, w, &mut d, ex);
             }
-            Op::Extract { src, from, dst, to, len } => {
-                let (s, d) = slot_pair::<T>(maps, k, src, dst)?;
+            Op::Extract { from, to, len, .. } => {
+                let (s, d) = slot_pair::<T>(maps, k)?;
                 match (s.x.get(from..from + len), d.x.get_mut(to..to + len)) {
                     (Some(s), Some(d)) => d.copy_from_slice(s),
                     _ => return Err(Error::internal("execute: an extract outside its maps")),
@@ -58,13 +58,8 @@ pub fn execute<T: Elem>(
 }
 
 /// The maps of op `k` when it reads a slot.
-fn slot_pair<'m, T: Elem>(
-    maps: &'m mut Maps<'_, '_>,
-    k: usize,
-    src: Slot,
-    dst: Slot,
-) -> Result<(View<'m>, Map<'m>), Error> {
-    match maps.operands::<T>(k, Input::Slot(src), dst)? {
+fn slot_pair<'m, T: Elem>(maps: &'m mut Maps<'_, '_>, k: usize) -> Result<(View<'m>, Map<'m>), Error> {
+    match maps.operands::<T>(k)? {
         (Source::Slot(s), d) => Ok((s, d)),
         _ => Err(Error::internal("execute: an op reads a grid where the plan says a slot")),
     }

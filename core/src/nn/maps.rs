@@ -4,10 +4,10 @@
 
 use crate::error::Error;
 use crate::model::config::MAX_SCALES;
-use crate::model::plan::{Input, Slot, SLOTS};
+use crate::model::plan::{Input, SLOTS};
 use crate::nn::sparse::{Map, View, ZERO_BG};
 use crate::num::Elem;
-use crate::pool::{cast, Placement};
+use crate::pool::{cast, Buffer, Placement};
 
 /// A slot's sparse-execution marks: a byte a cell (nonzero where the cell may differ from the
 /// background) and the background, a float a channel. Sized by the slot's largest use.
@@ -32,34 +32,37 @@ pub struct Maps<'a, 'b> {
     pub pool: &'a mut [u8],
     /// Where each buffer lies in it.
     pub place: &'a Placement,
-    /// Every slot's marks, in [`Slot::ALL`] order.
+    /// Every slot's marks, in [`crate::model::plan::Slot::ALL`] order.
     pub marks: &'a mut [Marks<'b>; SLOTS],
     /// Each grid's occupancy mask.
     pub grid_mask: [&'a [u8]; MAX_SCALES],
 }
 
 impl Maps<'_, '_> {
-    /// What op `k` of the plan reads (`src`: a grid of type `T` or a slot) and the map of the
-    /// slot `dst` it writes. `Internal` if the placement and the op disagree (a bug).
-    pub fn operands<T: Elem>(&mut self, k: usize, src: Input, dst: Slot) -> Result<(Source<'_, T>, Map<'_>), Error> {
+    /// What op `k` of the plan reads (a grid of type `T` or a slot) and the map of the slot it
+    /// writes, as the placement recorded them from the op. `Internal` if the placement does
+    /// not hold them (a bug).
+    pub fn operands<T: Elem>(&mut self, k: usize) -> Result<(Source<'_, T>, Map<'_>), Error> {
         let [a, b] = self.place.operands(k)?;
+        let what = |id: usize| self.place.placed().get(id).map(|p| p.what);
+        let (src, dst) = match (what(a), what(b)) {
+            (Some(Buffer::Grid(g)), Some(Buffer::Slot(d))) => (Input::Grid(g), d),
+            (Some(Buffer::Slot(s)), Some(Buffer::Slot(d))) => (Input::Slot(s), d),
+            _ => return Err(Error::internal("maps: an op's operands are not a grid or slot and a slot")),
+        };
         let [sx, dx] = self.place.split(self.pool, [a, b])?;
         let missing = || Error::internal("maps: a slot outside the marks");
-        let (smarks, dmarks) = match src {
-            Input::Grid(_) => (None, self.marks.get_mut(dst.index()).ok_or_else(missing)?),
+        let (source, dmarks) = match src {
+            Input::Grid(g) => {
+                let past = || Error::internal("maps: a grid past the scales");
+                let view =
+                    View { x: cast::<T>(sx)?, mask: self.grid_mask.get(g as usize).ok_or_else(past)?, bg: &ZERO_BG };
+                (Source::Grid(view), self.marks.get_mut(dst.index()).ok_or_else(missing)?)
+            }
             Input::Slot(s) => {
                 let (sm, dm) = pair(self.marks, s.index(), dst.index())?;
-                (Some(sm), dm)
+                (Source::Slot(View { x: cast::<f32>(sx)?, mask: sm.mask, bg: sm.bg }), dm)
             }
-        };
-        let source = match (src, smarks) {
-            (Input::Grid(g), _) => {
-                let mask =
-                    self.grid_mask.get(g as usize).ok_or_else(|| Error::internal("maps: a grid past the scales"))?;
-                Source::Grid(View { x: cast::<T>(sx)?, mask, bg: &ZERO_BG })
-            }
-            (Input::Slot(_), Some(m)) => Source::Slot(View { x: cast::<f32>(sx)?, mask: m.mask, bg: m.bg }),
-            (Input::Slot(_), None) => return Err(missing()),
         };
         Ok((source, Map { x: cast::<f32>(dx)?, mask: dmarks.mask, bg: dmarks.bg }))
     }
