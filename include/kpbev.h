@@ -49,6 +49,18 @@ typedef struct kpbev_detection kpbev_detection;
 #define KPBEV_MAX_SCALES 4
 
 /**
+ * A layout of `kpbev_worst_case_sweep`: the points evenly over the whole grid, one a cell
+ * (every conv tile active).
+ */
+#define KPBEV_LAYOUT_SPREAD 0
+
+/**
+ * A layout of `kpbev_worst_case_sweep`: one point a cell in a square block at the grid's
+ * centre (full neighbour lists).
+ */
+#define KPBEV_LAYOUT_PACKED 1
+
+/**
  * Most classes of a model.
  */
 #define KPBEV_MAX_CLASSES 16
@@ -480,6 +492,27 @@ enum kpbev_status kpbev_set_clock(struct kpbev_detector *det,
  */
 enum kpbev_status kpbev_stage_times(const struct kpbev_detector *det,
                                     struct kpbev_stage_times *out);
+
+/**
+ * Writes sweep `sweep` (0 = the oldest … `sweeps_per_sensor − 1` = the newest) of sensor
+ * `sensor_id` of the frame that fills every capacity of `det` (every sensor, every sweep,
+ * `max_points_per_sweep` points each, one a grid cell, laid out as `layout`:
+ * `KPBEV_LAYOUT_SPREAD` or `KPBEV_LAYOUT_PACKED`) to `out[0 .. *n_out]` and its time to
+ * `*timestamp_us`: the frame a worst-case latency bound is measured on. Push the sweeps oldest
+ * first with identity poses (every sensor's sweep 0, then every sensor's sweep 1, …), then
+ * detect at the newest sweep's time. The detector is not changed. Fails with
+ * `KPBEV_INVALID_INPUT` (an unknown layout, or a misaligned `out`), `KPBEV_UNKNOWN_SENSOR`,
+ * `KPBEV_CAPACITY_EXCEEDED` (`sweep ≥ sweeps_per_sensor`), `KPBEV_OUTPUT_TOO_SMALL`
+ * (`out_cap < max_points_per_sweep`); then `*n_out` and `*timestamp_us` are 0.
+ */
+enum kpbev_status kpbev_worst_case_sweep(const struct kpbev_detector *det,
+                                         uint32_t layout,
+                                         uint32_t sweep,
+                                         uint32_t sensor_id,
+                                         struct kpbev_radar_point *out,
+                                         size_t out_cap,
+                                         size_t *n_out,
+                                         uint64_t *timestamp_us);
 
 #ifdef __cplusplus
 }  // extern "C"

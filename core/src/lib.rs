@@ -65,6 +65,12 @@ pub mod plan {
     pub use crate::model::plan::*;
 }
 
+/// The frame that fills every capacity, one sweep at a time into the caller's buffer: what a
+/// worst-case latency bound is measured on ([`worst_case::sweep`]).
+pub mod worst_case {
+    pub use crate::frame::worst_case::{sweep, Layout, FRAME_US};
+}
+
 /// The stages, kernels and buffers behind the API, for the project's own benches, tests,
 /// host tools and backends. Not a stable API: anything here may change in any release.
 #[doc(hidden)]

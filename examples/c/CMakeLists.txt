@@ -150,6 +150,7 @@ if(KPBEV_BUILD_EXAMPLES)
             add_test(NAME detect${sfx} COMMAND detect${sfx} "${KPBEV_TEST_MODEL}" "${KPBEV_ASTYX_DIR}" 0 5)
             add_test(NAME detect_cpp${sfx} COMMAND detect_cpp${sfx} "${KPBEV_TEST_MODEL}" "${KPBEV_ASTYX_DIR}" 0 5)
             add_test(NAME bench${sfx} COMMAND bench${sfx} "${KPBEV_TEST_MODEL}" "${KPBEV_ASTYX_DIR}" 10)
+            add_test(NAME bench_worst_case${sfx} COMMAND bench${sfx} "${KPBEV_TEST_MODEL}" "${KPBEV_ASTYX_DIR}" 1 0 --worst-case)
             add_test(NAME detect_wgpu${sfx} COMMAND detect${sfx} "${KPBEV_TEST_MODEL}" "${KPBEV_ASTYX_DIR}" 0 5 wgpu)
             add_test(NAME test_status${sfx} COMMAND test_status${sfx} "${KPBEV_TEST_MODEL}")
             # No adapter can exist on a backend this build lacks: the unavailable path.

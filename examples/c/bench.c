@@ -3,16 +3,19 @@
  * Astyx HiRes2019 frames, through kpbev_set_clock and kpbev_stage_times. Prints p50, p99 and
  * max per stage in milliseconds.
  *
- *   bench MODEL.safetensors ASTYX_RADAR_DIR [COUNT [FIRST]]
+ *   bench MODEL.safetensors ASTYX_RADAR_DIR [COUNT [FIRST]] [--worst-case]
  *
  * The frames are fed as one sequence, 100 ms apart, one sensor keeping 3 sweeps (so each
  * frame aggregates the last 3). Two warm-up frames are not counted. When ASTYX_RADAR_DIR is
- * absent the program prints why and exits 0.
+ * absent the program prints why and exits 0. With --worst-case it then runs COUNT frames that
+ * fill every capacity (3 sweeps of 10,000 points, kpbev_worst_case_sweep) in each layout, prints
+ * their tables and the bound: the sum over stages of the larger of the two maxima.
  */
 #define _POSIX_C_SOURCE 200809L
 
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 #include <time.h>
 
 #include "example_util.h"
@@ -30,31 +33,49 @@ static uint64_t monotonic_ns(void *ctx) {
     return (uint64_t)ts.tv_sec * 1000000000u + (uint64_t)ts.tv_nsec;
 }
 
-static int cmp_u64(const void *a, const void *b) {
-    uint64_t x = *(const uint64_t *)a, y = *(const uint64_t *)b;
-    return (x > y) - (x < y);
+static const char *const names[STAGES] = {"aggregation", "preprocessing", "rendering s0", "rendering s1",
+                                          "rendering s2", "rendering s3",  "backbone+fpn", "heads",
+                                          "decode+nms",   "total"};
+
+/* The stage times of one frame as sample k of each stage. */
+static void record(uint64_t *const *samples, size_t k, const struct kpbev_stage_times *tm) {
+    size_t st;
+    samples[0][k] = tm->aggregation_ns;
+    samples[1][k] = tm->preprocessing_ns;
+    for (st = 0; st < KPBEV_MAX_SCALES; st++) {
+        samples[2 + st][k] = tm->rendering_ns[st];
+    }
+    samples[6][k] = tm->backbone_ns;
+    samples[7][k] = tm->heads_ns;
+    samples[8][k] = tm->nms_ns;
+    samples[9][k] = tm->total_ns;
 }
 
-/* Nearest-rank percentile of sorted values. */
-static uint64_t percentile(const uint64_t *sorted, size_t n, double p) {
-    size_t rank = (size_t)(p * (double)n + 0.999999);
-    if (rank < 1) {
-        rank = 1;
+/* Sorts each stage's n samples, prints p50 / p99 / max of the stages this model runs, and
+ * writes each stage's maximum to max_out. */
+static void report(uint64_t *const *samples, size_t n, uint32_t scales, uint64_t *max_out) {
+    size_t st;
+    printf("%-14s %10s %10s %10s\n", "stage", "p50 ms", "p99 ms", "max ms");
+    for (st = 0; st < STAGES; st++) {
+        qsort(samples[st], n, sizeof(uint64_t), example_cmp_u64);
+        max_out[st] = samples[st][n - 1];
+        if (st >= 2 && st < 2 + KPBEV_MAX_SCALES && st - 2 >= scales) {
+            continue; /* scale not rendered by this model */
+        }
+        printf("%-14s %10.3f %10.3f %10.3f\n", names[st], (double)example_percentile(samples[st], n, 0.50) * 1e-6,
+               (double)example_percentile(samples[st], n, 0.99) * 1e-6, (double)max_out[st] * 1e-6);
     }
-    if (rank > n) {
-        rank = n;
-    }
-    return sorted[rank - 1];
 }
 
 int main(int argc, char **argv) {
-    static const char *names[STAGES] = {"aggregation", "preprocessing", "rendering s0", "rendering s1",
-                                        "rendering s2", "rendering s3",  "backbone+fpn", "heads",
-                                        "decode+nms",   "total"};
+    static const uint32_t layouts[2] = {KPBEV_LAYOUT_SPREAD, KPBEV_LAYOUT_PACKED};
+    static const char *const layout_names[2] = {"spread (every conv tile active)", "packed (full neighbour lists)"};
+    const char *args[4] = {NULL, NULL, NULL, NULL};
     const char *dir;
-    unsigned count = 50, first = 0, i;
+    unsigned count = 50, first = 0, i, nargs = 0;
+    int worst = 0, a;
     uint8_t *model = NULL;
-    size_t model_len = 0, arena_len = 0, n_out = 0, st;
+    size_t model_len = 0, arena_len = 0, n_out = 0, st, l;
     void *arena = NULL;
     kpbev_detector *det = NULL;
     kpbev_capacities caps;
@@ -62,21 +83,32 @@ int main(int argc, char **argv) {
     kpbev_detection boxes[MAX_DETECTIONS];
     kpbev_pose identity = example_identity();
     struct kpbev_model_info info;
+    struct kpbev_stage_times tm;
     uint64_t *samples[STAGES] = {NULL};
+    uint64_t typical_max[STAGES], worst_max[2][STAGES], bound = 0, t = 0;
     size_t kept = 0, total_boxes = 0;
     kpbev_status s;
     int rc = 1;
 
-    if (argc < 3) {
-        fprintf(stderr, "usage: %s MODEL.safetensors ASTYX_RADAR_DIR [COUNT [FIRST]]\n", argv[0]);
+    for (a = 1; a < argc; a++) {
+        if (strcmp(argv[a], "--worst-case") == 0) {
+            worst = 1;
+        } else if (nargs < 4) {
+            args[nargs++] = argv[a];
+        } else {
+            nargs = 5; /* too many */
+        }
+    }
+    if (nargs < 2 || nargs > 4) {
+        fprintf(stderr, "usage: %s MODEL.safetensors ASTYX_RADAR_DIR [COUNT [FIRST]] [--worst-case]\n", argv[0]);
         return 2;
     }
-    dir = argv[2];
-    if (argc > 3) {
-        count = (unsigned)strtoul(argv[3], NULL, 10);
+    dir = args[1];
+    if (nargs > 2) {
+        count = (unsigned)strtoul(args[2], NULL, 10);
     }
-    if (argc > 4) {
-        first = (unsigned)strtoul(argv[4], NULL, 10);
+    if (nargs > 3) {
+        first = (unsigned)strtoul(args[3], NULL, 10);
     }
     if (count == 0) {
         fprintf(stderr, "bench: COUNT must be at least 1\n");
@@ -86,7 +118,7 @@ int main(int argc, char **argv) {
         printf("bench: skipping: %s is absent (no Astyx frames to run on)\n", dir);
         return 0;
     }
-    model = example_read_file(argv[1], &model_len);
+    model = example_read_file(args[0], &model_len);
     if (model == NULL) {
         return 1;
     }
@@ -118,9 +150,9 @@ int main(int argc, char **argv) {
 
     for (i = 0; i < count + WARMUP; i++) {
         unsigned id = first + i;
-        uint64_t t = (uint64_t)(i + 1) * 100000u;
-        long n = example_read_astyx(dir, id, points, MAX_POINTS);
-        struct kpbev_stage_times tm;
+        long n;
+        t = (uint64_t)(i + 1) * 100000u;
+        n = example_read_astyx(dir, id, points, MAX_POINTS);
         if (n < 0) {
             goto done;
         }
@@ -133,15 +165,7 @@ int main(int argc, char **argv) {
         if (i < WARMUP) {
             continue;
         }
-        samples[0][kept] = tm.aggregation_ns;
-        samples[1][kept] = tm.preprocessing_ns;
-        for (st = 0; st < KPBEV_MAX_SCALES; st++) {
-            samples[2 + st][kept] = tm.rendering_ns[st];
-        }
-        samples[6][kept] = tm.backbone_ns;
-        samples[7][kept] = tm.heads_ns;
-        samples[8][kept] = tm.nms_ns;
-        samples[9][kept] = tm.total_ns;
+        record(samples, kept, &tm);
         total_boxes += n_out;
         kept++;
     }
@@ -150,14 +174,30 @@ int main(int argc, char **argv) {
            "%.1f boxes/frame\n",
            info.preset, info.renderer, info.scales, (unsigned long)kept, first + WARMUP, first + WARMUP + count - 1,
            WARMUP, (double)total_boxes / (double)kept);
-    printf("%-14s %10s %10s %10s\n", "stage", "p50 ms", "p99 ms", "max ms");
-    for (st = 0; st < STAGES; st++) {
-        qsort(samples[st], kept, sizeof(uint64_t), cmp_u64);
-        if (st >= 2 && st < 2 + KPBEV_MAX_SCALES && st - 2 >= info.scales) {
-            continue; /* scale not rendered by this model */
+    report(samples, kept, info.scales, typical_max);
+
+    for (l = 0; worst && l < 2; l++) {
+        for (i = 0; i < count + WARMUP; i++) {
+            if ((s = example_push_worst_case(det, &caps, layouts[l], points, &t)) != KPBEV_OK ||
+                (s = kpbev_detect(det, t, &identity, boxes, MAX_DETECTIONS, &n_out)) != KPBEV_OK ||
+                (s = kpbev_stage_times(det, &tm)) != KPBEV_OK) {
+                fprintf(stderr, "bench: worst case: %s\n", kpbev_status_str((uint32_t)s));
+                goto done;
+            }
+            if (i >= WARMUP) {
+                record(samples, i - WARMUP, &tm);
+            }
         }
-        printf("%-14s %10.3f %10.3f %10.3f\n", names[st], (double)percentile(samples[st], kept, 0.50) * 1e-6,
-               (double)percentile(samples[st], kept, 0.99) * 1e-6, (double)samples[st][kept - 1] * 1e-6);
+        printf("bench: worst case, %s: %u frames of %u sweeps x %u points (after %u warm-up)\n", layout_names[l],
+               count, caps.sweeps_per_sensor, caps.max_points_per_sweep, WARMUP);
+        report(samples, count, info.scales, worst_max[l]);
+    }
+    if (worst) {
+        for (st = 0; st + 1 < STAGES; st++) {
+            bound += worst_max[0][st] > worst_max[1][st] ? worst_max[0][st] : worst_max[1][st];
+        }
+        printf("bench: worst-case bound %.3f ms (the sum over stages of the larger maximum); real frames' max %.3f ms\n",
+               (double)bound * 1e-6, (double)typical_max[STAGES - 1] * 1e-6);
     }
     rc = 0;
 

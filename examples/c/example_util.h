@@ -2,7 +2,9 @@
  * Helpers shared by the C examples and tests (C99): reading a model file and Astyx HiRes2019
  * radar frames (radar_6455/NNNNNN.txt: an optional blank line, the header `X Y Z V_r Mag`,
  * then `x y z v_r mag` per line; z is dropped and Mag is used as the RCS feature).
- * Everything here is `static inline`, so each program uses what it needs.
+ * Also: sorting and percentiles of latency samples, and pushing the frame that fills every
+ * capacity (kpbev_worst_case_sweep). Everything here is `static inline`, so each program uses
+ * what it needs.
  */
 #ifndef KPBEV_EXAMPLE_UTIL_H
 #define KPBEV_EXAMPLE_UTIL_H
@@ -117,6 +119,45 @@ static inline kpbev_pose example_identity(void) {
     memset(&p, 0, sizeof p);
     p.rotation[0] = 1.0;
     return p;
+}
+
+/* qsort comparator of uint64_t values. */
+static inline int example_cmp_u64(const void *a, const void *b) {
+    uint64_t x = *(const uint64_t *)a, y = *(const uint64_t *)b;
+    return (x > y) - (x < y);
+}
+
+/* Nearest-rank percentile `p` (0..1) of `n >= 1` sorted values. */
+static inline uint64_t example_percentile(const uint64_t *sorted, size_t n, double p) {
+    size_t rank = (size_t)(p * (double)n + 0.999999);
+    if (rank < 1) {
+        rank = 1;
+    }
+    if (rank > n) {
+        rank = n;
+    }
+    return sorted[rank - 1];
+}
+
+/* After a kpbev_reset, pushes every sweep of the frame that fills every capacity of `det`
+ * (`layout`: KPBEV_LAYOUT_SPREAD or KPBEV_LAYOUT_PACKED), oldest first, with identity poses;
+ * `pts` holds `caps->max_points_per_sweep` points. Writes the frame's time (detect at it) to
+ * `*t`. Returns the first failing status, else KPBEV_OK. */
+static inline kpbev_status example_push_worst_case(kpbev_detector *det, const kpbev_capacities *caps, uint32_t layout,
+                                                   kpbev_radar_point *pts, uint64_t *t) {
+    kpbev_pose id = example_identity();
+    uint32_t k, sensor;
+    size_t n = 0;
+    kpbev_status s = kpbev_reset(det);
+    for (k = 0; k < caps->sweeps_per_sensor && s == KPBEV_OK; k++) {
+        for (sensor = 0; sensor < caps->max_sensors && s == KPBEV_OK; sensor++) {
+            s = kpbev_worst_case_sweep(det, layout, k, sensor, pts, caps->max_points_per_sweep, &n, t);
+            if (s == KPBEV_OK) {
+                s = kpbev_push_sweep(det, sensor, *t, &id, &id, pts, n);
+            }
+        }
+    }
+    return s;
 }
 
 #endif /* KPBEV_EXAMPLE_UTIL_H */

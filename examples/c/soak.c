@@ -4,6 +4,11 @@
  * Checks that process memory does not grow after warm-up, that the arena is never written
  * past its end (a guard zone after it stays intact), and that a replay after kpbev_reset gives
  * bit-identical boxes frame by frame; prints p50 / p99 / max latency of push + detect.
+ * Before the soak it measures the worst-case bound on the frames that fill every capacity
+ * (kpbev_worst_case_sweep, both layouts, WORST_RUNS each): the sum over stages of the larger
+ * maximum, plus the slowest push of a whole frame, in the thread's CPU time (the C API runs a
+ * frame on the calling thread), so that a machine's scheduler cannot make a frame look slow. No
+ * soak frame may take more CPU time than the bound plus ALLOWANCE_NS (cache and page effects).
  * Usage: soak MODEL ASTYX_DIR [FRAMES]. Exit 0 on success. */
 #define _POSIX_C_SOURCE 200809L
 #include <inttypes.h>
@@ -20,6 +25,9 @@
 #define SWEEP_POINTS 100u
 #define GUARD 4096u
 #define REPLAY 1000u
+#define WORST_RUNS 20u
+#define ALLOWANCE_NS 1000000u
+#define STAGE_SUMS 9u
 
 static uint64_t now_ns(void) {
     struct timespec ts;
@@ -40,9 +48,65 @@ static long rss_kib(void) {
     return resident * 4;
 }
 
-static int cmp_u64(const void *a, const void *b) {
-    uint64_t x = *(const uint64_t *)a, y = *(const uint64_t *)b;
-    return (x > y) - (x < y);
+/* CPU time of the calling thread (ns): what the bound and its check count. */
+static uint64_t cpu_ns(void *ctx) {
+    struct timespec ts;
+    (void)ctx;
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+    return (uint64_t)ts.tv_sec * 1000000000u + (uint64_t)ts.tv_nsec;
+}
+
+/* The stages of the last frame whose sum is its total: aggregation .. decode + NMS. */
+static void stage_list(const struct kpbev_stage_times *tm, uint64_t *out) {
+    uint32_t s;
+    out[0] = tm->aggregation_ns;
+    out[1] = tm->preprocessing_ns;
+    for (s = 0; s < KPBEV_MAX_SCALES; s++) {
+        out[2 + s] = tm->rendering_ns[s];
+    }
+    out[6] = tm->backbone_ns;
+    out[7] = tm->heads_ns;
+    out[8] = tm->nms_ns;
+}
+
+/* The worst-case bound (ns) of det: see the top of the file. 0 on failure. */
+static uint64_t worst_case_bound(kpbev_detector *det, const kpbev_capacities *caps, kpbev_radar_point *pts,
+                                 kpbev_detection *out) {
+    static const uint32_t layouts[2] = {KPBEV_LAYOUT_SPREAD, KPBEV_LAYOUT_PACKED};
+    kpbev_pose id = example_identity();
+    uint64_t stage_max[STAGE_SUMS] = {0}, stages[STAGE_SUMS], push_max = 0, bound = 0, t = 0;
+    struct kpbev_stage_times tm;
+    uint32_t l, r, s;
+    size_t n = 0;
+    for (l = 0; l < 2; l++) {
+        for (r = 0; r <= WORST_RUNS; r++) { /* run 0 warms up */
+            uint64_t t0 = cpu_ns(NULL), push;
+            if (example_push_worst_case(det, caps, layouts[l], pts, &t) != KPBEV_OK) {
+                return 0;
+            }
+            push = cpu_ns(NULL) - t0;
+            if (kpbev_detect(det, t, &id, out, caps->max_detections, &n) != KPBEV_OK ||
+                kpbev_stage_times(det, &tm) != KPBEV_OK) {
+                return 0;
+            }
+            if (r == 0) {
+                continue;
+            }
+            stage_list(&tm, stages);
+            for (s = 0; s < STAGE_SUMS; s++) {
+                stage_max[s] = stages[s] > stage_max[s] ? stages[s] : stage_max[s];
+            }
+            push_max = push > push_max ? push : push_max;
+        }
+    }
+    for (s = 0; s < STAGE_SUMS; s++) {
+        bound += stage_max[s];
+    }
+    printf("soak: worst-case bound %.3f ms CPU time (stages %.3f + push %.3f; %u frames of each layout, %u sweeps x %u "
+           "points)\n",
+           (bound + push_max) / 1e6, bound / 1e6, push_max / 1e6, WORST_RUNS, caps->max_sensors * caps->sweeps_per_sensor,
+           caps->max_points_per_sweep);
+    return bound + push_max;
 }
 
 /* FNV-1a over the boxes' bytes. */
@@ -85,10 +149,10 @@ static int run_frame(kpbev_detector *det, uint32_t i, kpbev_radar_point *const *
 int main(int argc, char **argv) {
     uint32_t frames_n = argc > 3 ? (uint32_t)strtoul(argv[3], NULL, 10) : 10000u;
     kpbev_capacities caps = {2, 2, SWEEP_POINTS, 50};
-    kpbev_radar_point *frames[CYCLE];
+    kpbev_radar_point *frames[CYCLE], *worst = malloc(SWEEP_POINTS * sizeof(kpbev_radar_point));
     long counts[CYCLE];
     kpbev_detection out[50];
-    uint64_t *lat, *hashes;
+    uint64_t *lat, *cpu, *hashes, bound;
     size_t model_len = 0, need = 0, total_boxes = 0, n = 0;
     uint8_t *model, *arena;
     kpbev_detector *det = NULL;
@@ -126,12 +190,14 @@ int main(int argc, char **argv) {
     }
     arena = malloc(need + GUARD);
     lat = malloc(frames_n * sizeof *lat);
+    cpu = malloc(frames_n * sizeof *cpu);
     hashes = malloc(REPLAY * sizeof *hashes);
-    if (arena == NULL || lat == NULL || hashes == NULL) {
+    if (arena == NULL || lat == NULL || cpu == NULL || hashes == NULL) {
         return 1;
     }
     /* Touch the latency log now, so that its pages do not show up as growth later. */
     memset(lat, 0, frames_n * sizeof *lat);
+    memset(cpu, 0, frames_n * sizeof *cpu);
     memset(hashes, 0, REPLAY * sizeof *hashes);
     memset(arena + need, 0xA5, GUARD);
     st = kpbev_init(model, model_len, &caps, arena, need, &det);
@@ -140,11 +206,18 @@ int main(int argc, char **argv) {
         fprintf(stderr, "init: %s\n", kpbev_status_str(st));
         return 1;
     }
+    /* The bound first, then the soak from an empty detector. */
+    if (worst == NULL || kpbev_set_clock(det, cpu_ns, NULL) != KPBEV_OK ||
+        (bound = worst_case_bound(det, &caps, worst, out)) == 0 || kpbev_reset(det) != KPBEV_OK) {
+        fprintf(stderr, "the worst-case frames failed\n");
+        return 1;
+    }
     for (i = 0; i < frames_n; i++) {
-        uint64_t h = 0, t0 = now_ns();
+        uint64_t h = 0, t0 = now_ns(), c0 = cpu_ns(NULL);
         if (run_frame(det, i, frames, counts, out, &h, &n)) {
             return 1;
         }
+        cpu[i] = cpu_ns(NULL) - c0;
         lat[i] = now_ns() - t0;
         total_boxes += n;
         if (i < REPLAY) {
@@ -174,12 +247,20 @@ int main(int argc, char **argv) {
             break;
         }
     }
-    qsort(lat, frames_n, sizeof *lat, cmp_u64);
+    qsort(lat, frames_n, sizeof *lat, example_cmp_u64);
+    qsort(cpu, frames_n, sizeof *cpu, example_cmp_u64);
     printf("soak: %u frames, %zu boxes (%.1f a frame), arena %zu bytes\n", frames_n, total_boxes,
            (double)total_boxes / frames_n, need);
     printf("soak: latency push+detect ms: p50 %.3f  p99 %.3f  max %.3f\n", lat[frames_n / 2] / 1e6,
            lat[(size_t)(frames_n * 0.99)] / 1e6, lat[frames_n - 1] / 1e6);
     printf("soak: resident memory KiB: after %u frames %ld, at the end %ld\n", REPLAY, rss_warm, rss_end);
+    printf("soak: CPU time push+detect ms: p50 %.3f  p99 %.3f  max %.3f\n", cpu[frames_n / 2] / 1e6,
+           cpu[(size_t)(frames_n * 0.99)] / 1e6, cpu[frames_n - 1] / 1e6);
+    if (cpu[frames_n - 1] > bound + ALLOWANCE_NS) {
+        fprintf(stderr, "a frame took %.3f ms of CPU time: beyond the worst-case bound %.3f ms + %.1f ms\n",
+                cpu[frames_n - 1] / 1e6, bound / 1e6, ALLOWANCE_NS / 1e6);
+        bad = 1;
+    }
     if (total_boxes < 20u * frames_n) {
         fprintf(stderr, "too few boxes for a meaningful soak\n");
         bad = 1;
@@ -192,12 +273,16 @@ int main(int argc, char **argv) {
     kpbev_release(det);
     free(arena);
     free(lat);
+    free(cpu);
     free(hashes);
+    free(worst);
     for (i = 0; i < CYCLE; i++) {
         free(frames[i]);
     }
     if (!bad) {
-        printf("soak: ok (no memory growth, arena bound held, replay bit-identical)\n");
+        printf("soak: ok (no memory growth, arena bound held, replay bit-identical, every frame within the "
+               "worst-case bound + %.1f ms)\n",
+               ALLOWANCE_NS / 1e6);
     }
     return bad;
 }

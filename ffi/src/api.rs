@@ -15,14 +15,17 @@
 use core::ffi::{c_char, c_void};
 use core::ptr;
 
+use kpbev_core::worst_case::{self, Layout};
 use kpbev_core::{Capacities, Pose};
 
-use crate::boundary::{bytes, detections_mut, guard, guard_value, non_null, radar_points, read, write};
+use crate::boundary::{
+    bytes, detections_mut, guard, guard_value, non_null, radar_points, radar_points_mut, read, write,
+};
 use crate::handle::{self, kpbev_detector, Handle};
 use crate::status::kpbev_status::{self, *};
 use crate::types::{
     kpbev_capacities, kpbev_detection, kpbev_frame_stats, kpbev_model_info, kpbev_pose, kpbev_radar_point,
-    kpbev_stage_times,
+    kpbev_stage_times, KPBEV_LAYOUT_PACKED, KPBEV_LAYOUT_SPREAD,
 };
 
 const fn parse_u32(s: &str) -> u32 {
@@ -314,6 +317,51 @@ pub extern "C" fn kpbev_stage_times(det: *const kpbev_detector, out: *mut kpbev_
         write(out, kpbev_stage_times::default());
         let h = Handle::check(det)?;
         write(out, kpbev_stage_times::from(h.det().stage_times()));
+        Ok(())
+    })
+}
+
+/// Writes sweep `sweep` (0 = the oldest … `sweeps_per_sensor − 1` = the newest) of sensor
+/// `sensor_id` of the frame that fills every capacity of `det` (every sensor, every sweep,
+/// `max_points_per_sweep` points each, one a grid cell, laid out as `layout`:
+/// `KPBEV_LAYOUT_SPREAD` or `KPBEV_LAYOUT_PACKED`) to `out[0 .. *n_out]` and its time to
+/// `*timestamp_us`: the frame a worst-case latency bound is measured on. Push the sweeps oldest
+/// first with identity poses (every sensor's sweep 0, then every sensor's sweep 1, …), then
+/// detect at the newest sweep's time. The detector is not changed. Fails with
+/// `KPBEV_INVALID_INPUT` (an unknown layout, or a misaligned `out`), `KPBEV_UNKNOWN_SENSOR`,
+/// `KPBEV_CAPACITY_EXCEEDED` (`sweep ≥ sweeps_per_sensor`), `KPBEV_OUTPUT_TOO_SMALL`
+/// (`out_cap < max_points_per_sweep`); then `*n_out` and `*timestamp_us` are 0.
+#[no_mangle]
+#[allow(clippy::too_many_arguments)] // the C signature: one value or pointer per argument
+pub extern "C" fn kpbev_worst_case_sweep(
+    det: *const kpbev_detector,
+    layout: u32,
+    sweep: u32,
+    sensor_id: u32,
+    out: *mut kpbev_radar_point,
+    out_cap: usize,
+    n_out: *mut usize,
+    timestamp_us: *mut u64,
+) -> kpbev_status {
+    guard(|| {
+        non_null(n_out)?;
+        non_null(timestamp_us)?;
+        write(n_out, 0);
+        write(timestamp_us, 0);
+        let d = Handle::check(det)?.det();
+        let layout = match layout {
+            KPBEV_LAYOUT_SPREAD => Layout::Spread,
+            KPBEV_LAYOUT_PACKED => Layout::Packed,
+            _ => return Err(KPBEV_INVALID_INPUT),
+        };
+        let max = d.capacities().max_points_per_sweep as usize;
+        if out_cap < max {
+            return Err(KPBEV_OUTPUT_TOO_SMALL);
+        }
+        let points = radar_points_mut(out, max)?;
+        let t = worst_case::sweep(d.config(), d.capacities(), layout, sweep, sensor_id, points)?;
+        write(n_out, max);
+        write(timestamp_us, t);
         Ok(())
     })
 }

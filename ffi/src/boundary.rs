@@ -102,15 +102,30 @@ pub fn radar_points<'a>(p: *const kpbev_radar_point, n: usize) -> Result<&'a [Ra
 /// The caller's output array `p[0 .. n]`, zeroed, as the core's `Detection`s to be written in
 /// place (the same layout: asserted in types.rs). `KPBEV_NULL_ARGUMENT` for NULL (even when
 /// empty), `KPBEV_OUTPUT_TOO_SMALL` for a length that cannot exist, `KPBEV_INVALID_INPUT`
-/// when misaligned. Zeroing first makes every element initialised whatever the caller's
-/// memory held (a C array on the stack is not), so the slice is a valid `[Detection]`.
+/// when misaligned.
 pub fn detections_mut<'a>(p: *mut kpbev_detection, n: usize) -> Result<&'a mut [Detection], kpbev_status> {
+    zeroed_out(p, n)
+}
+
+/// The caller's output points `p[0 .. n]`, zeroed, as the core's `RadarPoint`s to be written in
+/// place (the same layout: asserted in types.rs); the failures of [`detections_mut`].
+pub fn radar_points_mut<'a>(p: *mut kpbev_radar_point, n: usize) -> Result<&'a mut [RadarPoint], kpbev_status> {
+    zeroed_out(p, n)
+}
+
+/// `p[0 .. n]` of the C type `C`, zeroed, as a slice of the core type `R` that has its layout.
+/// Only for the pairs above, plain `f32`/`u32` fields, for which zero bytes are a valid value.
+/// Zeroing first makes every element initialised whatever the caller's memory held (a C array
+/// on the stack is not).
+fn zeroed_out<'a, C, R>(p: *mut C, n: usize) -> Result<&'a mut [R], kpbev_status> {
+    const { assert!(core::mem::size_of::<C>() == core::mem::size_of::<R>()) };
+    const { assert!(core::mem::align_of::<C>() == core::mem::align_of::<R>()) };
     non_null(p)?;
     let Some(p) = checked_array(p.cast_const(), n, KPBEV_OUTPUT_TOO_SMALL)? else { return Ok(&mut []) };
-    let p = p.cast::<Detection>().cast_mut();
-    // SAFETY: not NULL, aligned, byte length in range (checked); `kpbev_detection` and
-    // `Detection` have one layout of plain `f32`/`u32` fields, for which zero bytes are a
-    // valid value (const asserts in types.rs); the C contract: `n <= out_cap` writable
+    let p = p.cast::<R>().cast_mut();
+    // SAFETY: not NULL, aligned, byte length in range (checked); `C` and `R` have one layout
+    // of plain `f32`/`u32` fields, for which zero bytes are a valid value (const asserts in
+    // types.rs; the callers above are the only ones); the C contract: `n <= out_cap` writable
     // elements that nothing else reads or writes during the call, which is as long as `'a`
     // is used.
     unsafe {

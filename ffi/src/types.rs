@@ -12,6 +12,12 @@ use kpbev_core::{Capacities, Config, Detection, FrameStats, Pose, Precision, Rad
 pub const KPBEV_NAME_CAPACITY: usize = 72;
 /// Most scales a model renders: the length of the per-scale arrays.
 pub const KPBEV_MAX_SCALES: usize = 4;
+/// A layout of `kpbev_worst_case_sweep`: the points evenly over the whole grid, one a cell
+/// (every conv tile active).
+pub const KPBEV_LAYOUT_SPREAD: u32 = 0;
+/// A layout of `kpbev_worst_case_sweep`: one point a cell in a square block at the grid's
+/// centre (full neighbour lists).
+pub const KPBEV_LAYOUT_PACKED: u32 = 1;
 /// Most classes of a model.
 pub const KPBEV_MAX_CLASSES: usize = 16;
 /// Largest `max_detections` a detector accepts.

@@ -5,7 +5,8 @@ use std::ffi::{c_void, CStr};
 use std::ptr;
 
 use crate::common::*;
-use kpbev_core::{arena_bytes, Capacities, Detection, Detector, Pose};
+use kpbev_core::worst_case::{self, Layout};
+use kpbev_core::{arena_bytes, Capacities, Detection, Detector, Pose, RadarPoint};
 use kpbev_ffi::kpbev_status::*;
 use kpbev_ffi::*;
 
@@ -325,4 +326,48 @@ fn detect_writes_the_callers_array_in_place() {
     assert_eq!(n, 0);
     assert!(raw.iter().all(|&w| w == 0));
     assert_eq!(bits(&d.detect(10, &IDENTITY, max).1), bits(&want));
+}
+
+#[test]
+fn worst_case_sweeps_are_the_cores_frame() {
+    let (_, model) = &models()[0];
+    let mut d = CDet::new(model, &CAPS);
+    let caps = Capacities::from(CAPS);
+    let cfg = reduced_config(kpbev_core::Preset::KpbevMs);
+    let per = CAPS.max_points_per_sweep as usize;
+    let mut pts = vec![kpbev_radar_point::default(); per];
+    let (mut n, mut t) = (7usize, 7u64);
+    for (layout, core_layout) in [(KPBEV_LAYOUT_SPREAD, Layout::Spread), (KPBEV_LAYOUT_PACKED, Layout::Packed)] {
+        assert_eq!(kpbev_reset(d.det), KPBEV_OK);
+        let mut newest = 0;
+        for k in 0..CAPS.sweeps_per_sensor {
+            for s in 0..CAPS.max_sensors {
+                let st = kpbev_worst_case_sweep(d.det, layout, k, s, pts.as_mut_ptr(), per, &mut n, &mut t);
+                assert_eq!((st, n), (KPBEV_OK, per));
+                let mut want = vec![RadarPoint::default(); per];
+                assert_eq!(worst_case::sweep(&cfg, &caps, core_layout, k, s, &mut want), Ok(t));
+                assert_eq!(pts, c_points(&want), "layout {layout} sweep {k} sensor {s}");
+                assert_eq!(d.push(s, t, &IDENTITY, &IDENTITY, &pts), KPBEV_OK);
+                newest = t;
+            }
+        }
+        assert_eq!(newest, worst_case::FRAME_US);
+        assert_eq!(d.detect(newest, &IDENTITY, 100).0, KPBEV_OK);
+        let mut stats = kpbev_frame_stats::default();
+        assert_eq!(kpbev_frame_stats(d.det, &mut stats), KPBEV_OK);
+        // Every point of every sweep inside the window and the grid.
+        let all = (CAPS.max_sensors * CAPS.sweeps_per_sensor) as usize * per;
+        assert_eq!((stats.points_in as usize, stats.points_used as usize), (all, all), "layout {layout}");
+    }
+    // Rejected: outputs zeroed, the detector untouched.
+    let p = pts.as_mut_ptr();
+    for (st, want) in [
+        (kpbev_worst_case_sweep(d.det, 2, 0, 0, p, per, &mut n, &mut t), KPBEV_INVALID_INPUT),
+        (kpbev_worst_case_sweep(d.det, 0, 0, CAPS.max_sensors, p, per, &mut n, &mut t), KPBEV_UNKNOWN_SENSOR),
+        (kpbev_worst_case_sweep(d.det, 0, CAPS.sweeps_per_sensor, 0, p, per, &mut n, &mut t), KPBEV_CAPACITY_EXCEEDED),
+        (kpbev_worst_case_sweep(d.det, 0, 0, 0, p, per - 1, &mut n, &mut t), KPBEV_OUTPUT_TOO_SMALL),
+    ] {
+        assert_eq!((st, n, t), (want, 0, 0));
+    }
+    assert_eq!(d.detect(worst_case::FRAME_US, &IDENTITY, 100).0, KPBEV_OK);
 }

@@ -68,6 +68,9 @@ fn header_declares_the_contract() {
         "enum kpbev_status kpbev_set_clock(",
         "uint64_t (*now_ns)(void *ctx)",
         "enum kpbev_status kpbev_stage_times(",
+        "enum kpbev_status kpbev_worst_case_sweep(",
+        "#define KPBEV_LAYOUT_SPREAD 0",
+        "#define KPBEV_LAYOUT_PACKED 1",
     ] {
         assert!(h.contains(name), "header lacks {name:?}");
     }

@@ -113,6 +113,12 @@ fn every_pointer_is_null_checked() {
     assert_eq!(kpbev_set_clock(ptr::null_mut(), Some(zero_clock), ptr::null_mut()), KPBEV_NULL_ARGUMENT);
     assert_eq!(kpbev_set_clock(d.det, None, ptr::null_mut()), KPBEV_NULL_ARGUMENT);
     assert_eq!(kpbev_set_clock(d.det, Some(zero_clock), ptr::null_mut()), KPBEV_OK, "ctx may be NULL");
+    let mut pts = vec![kpbev_radar_point::default(); CAPS.max_points_per_sweep as usize];
+    let (p, pn, mut t) = (pts.as_mut_ptr(), pts.len(), 0u64);
+    assert_eq!(kpbev_worst_case_sweep(ptr::null(), 0, 0, 0, p, pn, &mut n, &mut t), KPBEV_NULL_ARGUMENT);
+    assert_eq!(kpbev_worst_case_sweep(d.det, 0, 0, 0, ptr::null_mut(), pn, &mut n, &mut t), KPBEV_NULL_ARGUMENT);
+    assert_eq!(kpbev_worst_case_sweep(d.det, 0, 0, 0, p, pn, ptr::null_mut(), &mut t), KPBEV_NULL_ARGUMENT);
+    assert_eq!(kpbev_worst_case_sweep(d.det, 0, 0, 0, p, pn, &mut n, ptr::null_mut()), KPBEV_NULL_ARGUMENT);
     assert_eq!(kpbev_release(ptr::null_mut()), KPBEV_NULL_ARGUMENT);
     // None of that hurt the detector.
     assert_eq!(d.detect(0, &IDENTITY, 100).0, KPBEV_OK);

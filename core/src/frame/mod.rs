@@ -3,3 +3,4 @@
 pub mod aggregate;
 pub mod pose;
 pub mod sweeps;
+pub mod worst_case;
