@@ -12,13 +12,16 @@ the reference aggregates those same sweeps). Per stage and end to end, medians o
 - ONNX Runtime: backbone + FPN + heads exported from the reference (opset 17), one session
   with `intra_op_num_threads = T`; its end to end is the reference's aggregation, rendering and
   decoding around ORT's CNN (what ORT can run of this network);
-- the deployer's row: what a deployer would build from ORT, ORT's CNN (with the copy of the
-  grids into its inputs) inside the core's own aggregation, point stages and decoding (the
-  core's per-stage medians plus ORT's), so the reference's Python decoding is out of it.
+- tract (`--tract`, `benches/tract-peer`, the Rust ONNX runtime a Rust user would pick): the same
+  exported ONNX file on the same grids, the same thread count, its outputs checked against ORT's;
+- the deployer's rows: what a deployer would build from ORT (or tract), its CNN (with the copy
+  of the grids into its inputs) inside the core's own aggregation, point stages and decoding (the
+  core's per-stage medians plus the runtime's), so the reference's Python decoding is out of it.
 Also the CNN's FLOPs (2 · c_in · c_out · k² · H_out · W_out summed over every conv) and this
 machine's measured FMA peak (`kpbev bench --peak`). The last line is
-`speedup vs pytorch: X.XX, vs onnxruntime: Y.YY, vs core + onnxruntime CNN: Z.ZZ` (end-to-end
-medians, theirs / the core's; Z is the headline: the same pipeline with only the CNN swapped)."""
+`speedup vs pytorch: X.XX, vs onnxruntime: Y.YY, vs core + onnxruntime CNN: Z.ZZ[, vs core + tract
+CNN: W.WW]` (end-to-end medians, theirs / the core's; Z and W are the headline: the same pipeline
+with only the CNN swapped)."""
 
 from __future__ import annotations
 
@@ -147,6 +150,8 @@ def main() -> None:
     ap.add_argument("--kpbev", type=Path, default=REPO / "target" / "native" / "release" / "kpbev")
     ap.add_argument("--nuscenes-files", type=Path, default=None,
                     help="nuScenes radar .pcd files as 5 radars x 5 sweeps instead of Astyx")
+    ap.add_argument("--tract", type=Path, default=None,
+                    help="the kpbev-tract-peer binary (benches/tract-peer), to time tract on the same CNN")
     a = ap.parse_args()
     if a.threads not in (1, 2):
         raise SystemExit("--threads 1 or 2 (the core splits its loops over at most two threads)")
@@ -214,6 +219,12 @@ def main() -> None:
                              ("ort total", (t1 - t0) + (t2 - t1) + (t6 - t5) + (t4 - t3))):
                     t[k].append(v)
 
+    tr = None
+    if a.tract:
+        with torch.inference_mode():
+            grids = [render(net, make(p)) for p in frames]
+        tr = run_tract(a, buf.getvalue(), sess, names, grids)
+
     c, cd = stages(core["rows"]), stages(dense["rows"])
     pt = {k: med(v) for k, v in t.items()}
     src = f"nuScenes files {a.nuscenes_files.name} as 5 radars x 5 sweeps" if a.nuscenes_files else "Astyx"
@@ -230,7 +241,11 @@ def main() -> None:
         print(f"{k:<18} {c[k]:>10.3f} {cd[k]:>10.3f} {pt[k]:>10.3f} {ratio:>7.2f} {ocol}")
     print("(core: sparse, the default; dense: `--dense`, every cell computed, the same results; ratios are "
           "theirs / the core's)")
-    for who, ms in (("core dense", cd["cnn"]), ("pytorch", pt["cnn"]), ("onnxruntime", pt["ort cnn"])):
+    if tr:
+        print(f"tract {tr['version']}: CNN {tr['cnn']:.3f} ms (feed {tr['feed']:.3f} ms), {tr['cnn'] / c['cnn']:.2f}x the "
+              f"core's sparse CNN; its outputs against ORT's: max |diff| {tr['diff']:.2e}")
+    for who, ms in (("core dense", cd["cnn"]), ("pytorch", pt["cnn"]), ("onnxruntime", pt["ort cnn"]),
+                    *((("tract", tr["cnn"]),) if tr else ())):
         gf = flops / (ms * 1e-3) / 1e9 if ms > 0 else float("nan")
         print(f"CNN {who}: {gf:.1f} GFLOP/s = {100 * gf / core['peak']:.0f} % of the measured peak")
     if c["cnn"] > 0:
@@ -239,8 +254,39 @@ def main() -> None:
     deployer = c["aggregation"] + c["render"] + c["decode"] + pt["ort feed"] + pt["ort cnn"]
     print(f"deployer's row (core aggregation + point stages + decode, ORT's CNN and its input copy): "
           f"{deployer:.3f} ms against the core's {c['total']:.3f} ms")
-    print(f"speedup vs pytorch: {pt['total'] / c['total']:.2f}, vs onnxruntime: {pt['ort total'] / c['total']:.2f}, "
-          f"vs core + onnxruntime CNN: {deployer / c['total']:.2f}")
+    last = (f"speedup vs pytorch: {pt['total'] / c['total']:.2f}, vs onnxruntime: {pt['ort total'] / c['total']:.2f}, "
+            f"vs core + onnxruntime CNN: {deployer / c['total']:.2f}")
+    if tr:
+        with_tract = c["aggregation"] + c["render"] + c["decode"] + tr["feed"] + tr["cnn"]
+        print(f"deployer's row with tract (core aggregation + point stages + decode, tract's CNN and its input copy): "
+              f"{with_tract:.3f} ms against the core's {c['total']:.3f} ms")
+        last += f", vs core + tract CNN: {with_tract / c['total']:.2f}"
+    print(last)
+
+
+def run_tract(a, onnx_bytes: bytes, sess, names, grids) -> dict:
+    """Times `benches/tract-peer` on the exported CNN and every frame's grids (the same files ORT
+    ran), `--repeat` times, `--threads` threads; checks its frame-0 outputs against ORT's."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        d = Path(tmp)
+        (d / "cnn.onnx").write_bytes(onnx_bytes)
+        for f, g in enumerate(grids):
+            for j, x in enumerate(g):
+                x.numpy().astype("<f4").tofile(d / f"f{f}_g{j}.f32")
+        out = subprocess.run([str(a.tract), "--model", str(d / "cnn.onnx"), "--inputs", str(d), "--frames",
+                              str(len(grids)), "--repeat", str(a.repeat), "--threads", str(a.threads)],
+                             check=True, capture_output=True, text=True).stdout
+        ms = {k: [float(v) for v in re.search(rf"^tract {k} ms: (.*)$", out, re.M).group(1).split()]
+              for k in ("feed", "cnn")}
+        ref = sess.run(None, {n: x.numpy() for n, x in zip(names, grids[0])})
+        diff = max(float(np.abs(np.fromfile(d / f"tract_out{k}.f32", dtype="<f4") - r.ravel()).max())
+                   for k, r in enumerate(ref))
+    version = re.search(r'^name = "tract-onnx"\nversion = "([^"]+)"', (REPO / "benches" / "tract-peer" / "Cargo.lock")
+                        .read_text(), re.M)
+    return {"feed": float(np.median(ms["feed"])), "cnn": float(np.median(ms["cnn"])), "diff": diff,
+            "version": version.group(1) if version else "?"}
 
 
 if __name__ == "__main__":

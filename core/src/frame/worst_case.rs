@@ -88,7 +88,7 @@ pub fn sweep(
                 let c = (i as u128 * cells as u128 / n as u128) as usize;
                 (c % w, c / w)
             }
-            Layout::Packed => (x0 + i % side, (y0 + i / side).min(h - 1)),
+            Layout::Packed => (x0 + i % side, y0.saturating_add(i / side).min(h - 1)),
         };
         // Inside the cell, off its centre by a deterministic quarter cell at most.
         let jx = ((i.wrapping_mul(7919)) % 101) as f32 / 100.0 - 0.5;
