@@ -24,7 +24,7 @@
 #define MAX_POINTS 10000u
 #define MAX_DETECTIONS 100u
 #define WARMUP 2u
-#define STAGES 10
+#define STAGES EXAMPLE_STAGES
 
 static uint64_t monotonic_ns(void *ctx) {
     struct timespec ts;
@@ -39,16 +39,12 @@ static const char *const names[STAGES] = {"aggregation", "preprocessing", "rende
 
 /* The stage times of one frame as sample k of each stage. */
 static void record(uint64_t *const *samples, size_t k, const struct kpbev_stage_times *tm) {
+    uint64_t v[EXAMPLE_STAGES];
     size_t st;
-    samples[0][k] = tm->aggregation_ns;
-    samples[1][k] = tm->preprocessing_ns;
-    for (st = 0; st < KPBEV_MAX_SCALES; st++) {
-        samples[2 + st][k] = tm->rendering_ns[st];
+    example_stage_list(tm, v);
+    for (st = 0; st < STAGES; st++) {
+        samples[st][k] = v[st];
     }
-    samples[6][k] = tm->backbone_ns;
-    samples[7][k] = tm->heads_ns;
-    samples[8][k] = tm->nms_ns;
-    samples[9][k] = tm->total_ns;
 }
 
 /* Sorts each stage's n samples, prints p50 / p99 / max of the stages this model runs, and
@@ -193,7 +189,7 @@ int main(int argc, char **argv) {
         report(samples, count, info.scales, worst_max[l]);
     }
     if (worst) {
-        for (st = 0; st + 1 < STAGES; st++) {
+        for (st = 0; st < EXAMPLE_STAGE_SUMS; st++) {
             bound += worst_max[0][st] > worst_max[1][st] ? worst_max[0][st] : worst_max[1][st];
         }
         printf("bench: worst-case bound %.3f ms (the sum over stages of the larger maximum); real frames' max %.3f ms\n",

@@ -139,6 +139,23 @@ static inline uint64_t example_percentile(const uint64_t *sorted, size_t n, doub
     return sorted[rank - 1];
 }
 
+/* Stages of kpbev_stage_times in report order: aggregation, preprocessing, rendering per scale,
+ * backbone + FPN, heads, decode + NMS (the first EXAMPLE_STAGE_SUMS sum to the total), total. */
+#define EXAMPLE_STAGES 10
+#define EXAMPLE_STAGE_SUMS 9
+static inline void example_stage_list(const struct kpbev_stage_times *tm, uint64_t *out) {
+    size_t s;
+    out[0] = tm->aggregation_ns;
+    out[1] = tm->preprocessing_ns;
+    for (s = 0; s < KPBEV_MAX_SCALES; s++) {
+        out[2 + s] = tm->rendering_ns[s];
+    }
+    out[6] = tm->backbone_ns;
+    out[7] = tm->heads_ns;
+    out[8] = tm->nms_ns;
+    out[9] = tm->total_ns;
+}
+
 /* After a kpbev_reset, pushes every sweep of the frame that fills every capacity of `det`
  * (`layout`: KPBEV_LAYOUT_SPREAD or KPBEV_LAYOUT_PACKED), oldest first, with identity poses;
  * `pts` holds `caps->max_points_per_sweep` points. Writes the frame's time (detect at it) to

@@ -27,7 +27,6 @@
 #define REPLAY 1000u
 #define WORST_RUNS 20u
 #define ALLOWANCE_NS 1000000u
-#define STAGE_SUMS 9u
 
 static uint64_t now_ns(void) {
     struct timespec ts;
@@ -56,25 +55,12 @@ static uint64_t cpu_ns(void *ctx) {
     return (uint64_t)ts.tv_sec * 1000000000u + (uint64_t)ts.tv_nsec;
 }
 
-/* The stages of the last frame whose sum is its total: aggregation .. decode + NMS. */
-static void stage_list(const struct kpbev_stage_times *tm, uint64_t *out) {
-    uint32_t s;
-    out[0] = tm->aggregation_ns;
-    out[1] = tm->preprocessing_ns;
-    for (s = 0; s < KPBEV_MAX_SCALES; s++) {
-        out[2 + s] = tm->rendering_ns[s];
-    }
-    out[6] = tm->backbone_ns;
-    out[7] = tm->heads_ns;
-    out[8] = tm->nms_ns;
-}
-
 /* The worst-case bound (ns) of det: see the top of the file. 0 on failure. */
 static uint64_t worst_case_bound(kpbev_detector *det, const kpbev_capacities *caps, kpbev_radar_point *pts,
                                  kpbev_detection *out) {
     static const uint32_t layouts[2] = {KPBEV_LAYOUT_SPREAD, KPBEV_LAYOUT_PACKED};
     kpbev_pose id = example_identity();
-    uint64_t stage_max[STAGE_SUMS] = {0}, stages[STAGE_SUMS], push_max = 0, bound = 0, t = 0;
+    uint64_t stage_max[EXAMPLE_STAGE_SUMS] = {0}, stages[EXAMPLE_STAGES], push_max = 0, bound = 0, t = 0;
     struct kpbev_stage_times tm;
     uint32_t l, r, s;
     size_t n = 0;
@@ -92,14 +78,14 @@ static uint64_t worst_case_bound(kpbev_detector *det, const kpbev_capacities *ca
             if (r == 0) {
                 continue;
             }
-            stage_list(&tm, stages);
-            for (s = 0; s < STAGE_SUMS; s++) {
+            example_stage_list(&tm, stages);
+            for (s = 0; s < EXAMPLE_STAGE_SUMS; s++) {
                 stage_max[s] = stages[s] > stage_max[s] ? stages[s] : stage_max[s];
             }
             push_max = push > push_max ? push : push_max;
         }
     }
-    for (s = 0; s < STAGE_SUMS; s++) {
+    for (s = 0; s < EXAMPLE_STAGE_SUMS; s++) {
         bound += stage_max[s];
     }
     printf("soak: worst-case bound %.3f ms CPU time (stages %.3f + push %.3f; %u frames of each layout, %u sweeps x %u "
@@ -160,8 +146,8 @@ int main(int argc, char **argv) {
     uint32_t i;
     int bad = 0;
     kpbev_status st;
-    if (argc < 3 || frames_n < REPLAY) {
-        fprintf(stderr, "usage: soak MODEL ASTYX_DIR [FRAMES >= %u]\n", REPLAY);
+    if (argc < 3 || frames_n <= REPLAY) {
+        fprintf(stderr, "usage: soak MODEL ASTYX_DIR [FRAMES > %u]\n", REPLAY);
         return 2;
     }
     model = example_read_file(argv[1], &model_len);
