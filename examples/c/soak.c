@@ -1,5 +1,5 @@
 /* Soak: FRAMES frames (default 10,000) of real Astyx radar through the C API, cycling over
- * 40 frames held in memory (every k-th point, at most 100 a sweep, so a frame takes a few ms),
+ * 40 frames held in memory (every k-th point, at most 100 a sweep: p50 16–22 ms a frame on 2026-12-19's VM),
  * 2 sensors, each frame pushed and detected at 13 Hz timestamps.
  * Checks that process memory does not grow after warm-up, that the arena is never written
  * past its end (a guard zone after it stays intact), and that a replay after kpbev_reset gives
