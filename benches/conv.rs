@@ -27,7 +27,15 @@ fn bench(c: &mut Criterion) {
         ("head 64->64 48x48 3x3", 64, 64, 48, 48, 3, 1),
         ("down 96->48 96x96 3x3 s2", 96, 48, 96, 96, 3, 2),
         ("lateral 96->64 24x24 1x1", 96, 64, 24, 24, 1, 1),
+        // The paper backbone's bottleneck 1×1s (widths [24, 48, 64, 96], expansion 4).
+        ("reduce 96->24 96x96 1x1", 96, 24, 96, 96, 1, 1),
+        ("expand 48->192 48x48 1x1", 48, 192, 48, 48, 1, 1),
+        ("reduce 256->64 24x24 1x1", 256, 64, 24, 24, 1, 1),
+        ("shortcut 96->192 96x96 1x1 s2", 96, 192, 96, 96, 1, 2),
     ];
+    // `cargo bench --bench conv -- FILTER` times only the rows whose `shape/kernel` name
+    // contains FILTER (as criterion runs only those benchmarks), e.g. `-- 1x1`.
+    let filter = std::env::args().skip(1).find(|a| !a.starts_with('-')).unwrap_or_default();
     let two = kpbev::threads::TwoThreads::new().expect("the fork's worker thread");
     let mut g = c.benchmark_group("conv");
     g.sample_size(10);
@@ -41,7 +49,7 @@ fn bench(c: &mut Criterion) {
         let mut out = vec![0.0f32; c_out * oh * ow];
         let flops = 2.0 * (c_out * c_in * k * k * oh * ow) as f64;
         for kernel in ["reference", "tiled", "dispatch", "two threads"] {
-            if kernel == "tiled" && stride != 1 {
+            if (kernel == "tiled" && stride != 1) || !format!("{name}/{kernel}").contains(&filter) {
                 continue;
             }
             let run = |out: &mut [f32]| {

@@ -2,7 +2,7 @@
 //! into the output (residual add) and ReLU: what every conv kernel computes. A kernel is a
 //! [`ConvKernel`]: it takes one [`Call`] (input, shape, options, the tiles it may skip), the
 //! packed layer and the output. [`Reference`] is the oracle, a direct conv written as row-wise
-//! multiply-adds; the fast kernel (`conv_fast.rs`, 1×1 and 3×3 at stride 1 or 2 over f32 maps)
+//! multiply-adds; the fast kernel (`conv_fast.rs`, 1×1 and 3×3 at stride 1 or 2 over f32 maps, its 1×1 convs in `conv_pointwise.rs`)
 //! and the register-tiled one (`conv_tiled.rs`, stride 1, f16 grids) sit beside it, and
 //! `dispatch.rs` picks one per call. One test suite (`conv_kernel_tests!`) runs every kernel
 //! against the reference on the inputs it gets in production.
@@ -121,7 +121,7 @@ pub trait ConvKernel<I: Elem> {
     /// Whether the kernel computes convs of shape `s`.
     fn supports(s: ConvShape) -> bool;
     /// Whether its result for shape `s` is the reference's bits (same order and rounding of
-    /// every step); otherwise it agrees to rounding (the fused multiply-adds of `conv_fast.rs`).
+    /// every step); otherwise it agrees to rounding (the fused multiply-adds of the fast kernel).
     fn exact(s: ConvShape) -> bool;
     /// Whether it honours `Call::skip` for shape `s` (the reference computes every cell).
     fn skips(s: ConvShape) -> bool;

@@ -7,8 +7,9 @@
 
 use crate::model::weights::Packed;
 use crate::nn::conv::{out_size, Call, ConvKernel, ConvShape, Reference, Skip};
-use crate::nn::conv_fast::{Band, Fast, Flat, CO};
+use crate::nn::conv_fast::{Fast, CO};
 use crate::nn::conv_tiled::Tiled;
+use crate::nn::fast_step::{Band, Flat};
 use crate::num::Elem;
 use crate::par::Fork;
 

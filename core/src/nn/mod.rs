@@ -3,9 +3,11 @@
 
 pub mod conv;
 pub mod conv_fast;
+pub mod conv_pointwise;
 pub mod conv_tiled;
 pub mod dispatch;
 pub mod execute;
+pub mod fast_step;
 pub mod linear;
 pub mod maps;
 pub mod sparse;

@@ -11,8 +11,8 @@
 use crate::model::weights::Packed;
 pub use crate::nn::conv::Skip;
 use crate::nn::conv::{out_size, Call, ConvShape};
-use crate::nn::conv_fast::{fused_madd, fuses};
 use crate::nn::dispatch::conv2d_par;
+use crate::nn::fast_step::{fused_madd, fuses};
 use crate::num::Elem;
 use crate::par::Fork;
 
@@ -125,7 +125,7 @@ pub fn dilate(src: &[u8], s: ConvShape, border: bool, dst: &mut [u8], accumulate
 /// `bg_out[co]` = the conv's output over a window of background inputs `bg_in`: bias (plus
 /// the old background when accumulating), then `w · bg_in` over input channels and taps in
 /// the kernels' order, each step rounded as the kernel rounds it (`fused`: one rounding, see
-/// `conv_fast::fuses`), then the optional ReLU.
+/// `fast_step::fuses`), then the optional ReLU.
 pub fn background<T: Elem>(
     layer: &Packed<'_, T>,
     taps: usize,

@@ -1,0 +1,112 @@
+//! What the fast kernels share (`conv_fast.rs`: 3×3 convs, `conv_pointwise.rs`: 1×1): the
+//! shapes they take, where a call writes ([`Dst`]: the whole output, or a band of rows when two
+//! threads share a block of channels), and their multiply-add step, fused into one rounding
+//! where the build targets FMA ([`FUSED`]; the sparse background then sums the same way).
+
+/// Whether the fast kernels take a `k`×`k` conv at `stride`.
+pub const fn handles(k: usize, stride: usize) -> bool {
+    matches!((k, stride), (1 | 3, 1 | 2))
+}
+
+/// Eight lanes: one SIMD register.
+type V = [f32; 8];
+
+/// Where a kernel call writes: `cells(c, at, n)` is output channel `c`'s cells `at .. at + n`
+/// (indices into the whole `oh × ow` plane), `None` for cells the call does not own.
+pub trait Dst {
+    fn cells(&mut self, c: usize, at: usize, n: usize) -> Option<&mut [f32]>;
+}
+
+/// The whole output `[c_out, oh, ow]`, `plane` = `oh · ow` cells a channel.
+pub struct Flat<'a> {
+    pub out: &'a mut [f32],
+    pub plane: usize,
+}
+
+impl Dst for Flat<'_> {
+    #[inline]
+    fn cells(&mut self, c: usize, at: usize, n: usize) -> Option<&mut [f32]> {
+        let o = c * self.plane + at;
+        self.out.get_mut(o..o + n)
+    }
+}
+
+/// A band of output rows of each channel: `rows[c]` holds channel `c`'s cells from `start` on.
+pub struct Band<'b, 'a> {
+    pub rows: &'b mut [&'a mut [f32]],
+    pub start: usize,
+}
+
+impl Dst for Band<'_, '_> {
+    #[inline]
+    fn cells(&mut self, c: usize, at: usize, n: usize) -> Option<&mut [f32]> {
+        let o = at.checked_sub(self.start)?;
+        self.rows.get_mut(c)?.get_mut(o..o + n)
+    }
+}
+
+/// `a[l] += w[l] · x` over one register. With `fused` (a conv that [`fuses`]) one fused
+/// multiply-add (one rounding, as [`fused_madd`]); otherwise a multiply and an add.
+#[inline(always)]
+pub(crate) fn madd(a: &mut V, w: &V, x: f32, fused: bool) {
+    #[cfg(all(target_arch = "x86_64", target_feature = "fma"))]
+    if fused {
+        use safe_arch::{fused_mul_add_m256, m256, set_splat_m256};
+        *a = fused_mul_add_m256(m256::from_array(*w), set_splat_m256(x), m256::from_array(*a)).to_array();
+        return;
+    }
+    // Without FMA in the target nothing fuses (`FUSED` is false).
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "fma")))]
+    let _ = fused;
+    for (d, &wv) in a.iter_mut().zip(w.iter()) {
+        *d += wv * x;
+    }
+}
+
+/// Whether this build's fast kernel fuses its multiply-adds (x86-64 with the `fma` target
+/// feature, e.g. `-C target-cpu=native` or `x86-64-v3`).
+pub const FUSED: bool = cfg!(all(target_arch = "x86_64", target_feature = "fma"));
+
+/// Whether the fast kernels compute a `k`×`k` conv at `stride` with fused multiply-adds (the sparse
+/// background must then be summed the same way).
+pub const fn fuses(k: usize, stride: usize) -> bool {
+    FUSED && handles(k, stride)
+}
+
+/// `acc + w · x` with one rounding: the fused kernel's step for one lane (the hardware
+/// instruction where the build has it, else libm's correctly rounded `fmaf`, the same value).
+#[inline]
+pub fn fused_madd(acc: f32, w: f32, x: f32) -> f32 {
+    #[cfg(all(target_arch = "x86_64", target_feature = "fma"))]
+    {
+        use safe_arch::{fused_mul_add_m128_s, m128};
+        let r = fused_mul_add_m128_s(m128::from_array([w; 4]), m128::from_array([x; 4]), m128::from_array([acc; 4]));
+        r.to_array()[0]
+    }
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "fma")))]
+    {
+        libm::fmaf(w, x, acc)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// One rounding: where `acc + w · x` rounds twice and loses the low bits of the product,
+    /// the fused step keeps them (and equals libm's correctly rounded `fmaf` in every build).
+    #[test]
+    fn fused_madd_rounds_once() {
+        let e = f32::EPSILON;
+        let (w, x, acc) = (1.0 + e, 1.0 - e, -1.0);
+        // (1 + e)(1 − e) − 1 = −e²: lost by the separate multiply, kept by the fused step.
+        assert_eq!(acc + w * x, 0.0);
+        assert_eq!(fused_madd(acc, w, x), -e * e);
+        for (a, b, c) in [(w, x, acc), (0.1, 0.2, 0.3), (-3.5e-3, 7.25, 1e-8), (1e30, 1e8, -1e38)] {
+            assert_eq!(fused_madd(c, a, b).to_bits(), libm::fmaf(a, b, c).to_bits());
+        }
+        assert_eq!(fuses(3, 1), FUSED);
+        assert_eq!(fuses(1, 2), FUSED);
+        assert!(!fuses(3, 3) && !fuses(5, 1));
+    }
+}
