@@ -14,6 +14,7 @@
 //! to rounding (the shared kernel suite tests both). A call may compute a band of output rows
 //! only ([`Fast::rows`], into a [`Band`]): that is how two threads share a block of channels,
 //! each element still computed by the same code in the same order.
+
 use core::ops::Range;
 
 use crate::model::weights::Packed;
