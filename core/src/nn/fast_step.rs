@@ -45,8 +45,10 @@ impl Dst for Band<'_, '_> {
     }
 }
 
-/// `a[l] += w[l] · x` over one register. With `fused` (a conv that [`fuses`]) one fused
-/// multiply-add (one rounding, as [`fused_madd`]); otherwise a multiply and an add.
+/// `a[l] += w[l] · x`: one register times one broadcast value (weights times an input in the
+/// 3×3 kernel, inputs times a weight in the 1×1 one: the same product). With `fused` (a conv
+/// that [`fuses`]) one fused multiply-add (one rounding, as [`fused_madd`]); otherwise a
+/// multiply and an add.
 #[inline(always)]
 pub(crate) fn madd(a: &mut V, w: &V, x: f32, fused: bool) {
     #[cfg(all(target_arch = "x86_64", target_feature = "fma"))]
@@ -67,8 +69,8 @@ pub(crate) fn madd(a: &mut V, w: &V, x: f32, fused: bool) {
 /// feature, e.g. `-C target-cpu=native` or `x86-64-v3`).
 pub const FUSED: bool = cfg!(all(target_arch = "x86_64", target_feature = "fma"));
 
-/// Whether the fast kernels compute a `k`×`k` conv at `stride` with fused multiply-adds (the sparse
-/// background must then be summed the same way).
+/// Whether the fast kernels compute a `k`×`k` conv at `stride` with fused multiply-adds (the
+/// sparse background must then be summed the same way).
 pub const fn fuses(k: usize, stride: usize) -> bool {
     FUSED && handles(k, stride)
 }
