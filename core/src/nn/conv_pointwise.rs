@@ -48,6 +48,7 @@ pub fn rows<T: Elem, D: Dst, const S: usize>(c: Call<'_>, layer: &Packed<'_, T>,
     let (c_in, c_out) = (layer.c_in, layer.c_out);
     let (oh, ow) = (out_size(h, 1, S), out_size(w, 1, S));
     let band = BAND_CELLS.div_ceil(ow.max(1));
+    let plane = (h * w).max(1);
     let end = rows.end.min(oh);
     let mut staged = [[0.0f32; CO]; CH];
     let mut panel = [[0.0f32; NR]; CH];
@@ -70,7 +71,7 @@ pub fn rows<T: Elem, D: Dst, const S: usize>(c: Call<'_>, layer: &Packed<'_, T>,
                         // 16-cell tiles, then one of 8 and a padded one for the rest of the row.
                         let n = (ow - ox0).min(NR);
                         let n = if n == NR || n < 8 { n } else { 8 };
-                        let (at, base) = (oy * ow + ox0, ci0 * h * w + (oy * w + ox0) * S);
+                        let (at, base) = (oy * ow + ox0, ci0 * plane + (oy * w + ox0) * S);
                         let t = Tile { at, n, co0, nco };
                         ox0 += n;
                         if let Some(k) = skip {
@@ -87,7 +88,6 @@ pub fn rows<T: Elem, D: Dst, const S: usize>(c: Call<'_>, layer: &Packed<'_, T>,
                         }
                         // The tile's inputs of input channel ci0 + i: in place at stride 1 (whole
                         // vectors), else packed into `panel` first (stride 2, a row's end).
-                        let plane = (h * w).max(1);
                         if S == 1 && (n == NR || n == 8) {
                             let planes = x.get(base..).unwrap_or(&[]).chunks(plane).take(nci);
                             tile(&chunk, &t, planes, accumulate, relu, layer, dst);
