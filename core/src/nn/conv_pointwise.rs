@@ -1,18 +1,22 @@
 //! The fast kernel's 1×1 convs (stride 1 or 2) over f32 maps, as a matrix product whose vector
-//! lanes are output cells. A tile is [`NR`] = 16 consecutive output cells of one row (two 8-wide
-//! vectors; 8 cells at a row's end) × 4 output channels (8 for an 8-cell tile): eight
-//! accumulators held in registers over the input channels. One step is one input channel: the
-//! tile's inputs (two vector loads, read in place at stride 1; a packed copy at stride 2 and at
-//! the end of a row), each channel's weight broadcast once, eight multiply-adds of 8 lanes.
+//! lanes are output cells. A tile is [`NR`] = 16 consecutive output cells (two 8-wide vectors; 8
+//! at a line's end) × 4 output channels (8 for an 8-cell tile): eight accumulators held in
+//! registers over the input channels. One step is one input channel: two vector loads of the
+//! tile's inputs, each channel's weight broadcast once, eight multiply-adds of 8 lanes.
 //!
 //! Why not the 3×3 tiling of `conv_fast.rs` (16 channels × 4 cells, the inputs broadcast): a 1×1
 //! has one tap per input channel, so that tile reads 4 cells of every input plane per step and
 //! transposes its results into the `[c, cells]` output; on large maps (the paper backbone's
-//! bottlenecks) it ran below the reference kernel in `benches/conv.rs`. Here every input line is used whole, results
-//! are stored as vectors, and a tile's inputs serve the four 4-channel groups of a 16-channel
-//! block from L1. Rows go in bands of about [`BAND_CELLS`] cells, each band through every block,
-//! so that a band's inputs stay in cache while the weights of a block are staged (as f32
-//! `[ci][co]`, [`CH`] input channels at a time) once a band.
+//! bottlenecks) it ran below the reference kernel in `benches/conv.rs`. Here:
+//! - at stride 1 the cells of a band of rows are one line (cell i of every input plane makes
+//!   cell i of the output), so narrow maps (24 or 12 cells wide) fill whole 16-cell tiles;
+//! - a tile's inputs ([`CH`] input channels at a time) are packed once into a 4 KiB panel on
+//!   the stack and serve every output channel from L1, 4 (or 8) at a time;
+//! - f32 weights are read in place (a channel's are one row of the `[co][ci]` layer); f16 ones
+//!   are widened for a block of [`CO`] channels at a time into 4 KiB of stack, and a tile then
+//!   serves that block;
+//! - rows go in bands of about [`BAND_CELLS`] cells, so that a band's inputs and the partial
+//!   sums of its output stay in cache across chunks of input channels.
 //!
 //! Per output element the sum runs bias (after the old value when accumulating), then input
 //! channels in order, as the reference kernel: the same bits, or on a build that fuses
@@ -30,15 +34,21 @@ use crate::num::Elem;
 pub const NR: usize = 16;
 /// Output channels per block (four groups of 4 for a 16-cell tile).
 pub const CO: usize = 16;
-/// Input channels whose weights are staged at a time (`CH · CO · 4` = 4 KiB on the stack, and
-/// as much for the packed inputs).
+/// Input channels a packed tile holds (`CH · NR · 4` = 4 KiB on the stack), and whose f16
+/// weights are widened at a time (as much again).
 pub const CH: usize = 64;
-/// Output cells a band of rows holds at least (a band's staging of the weights is amortised
-/// over its tiles).
+/// Output cells a band of rows holds at least (its inputs and partial sums stay in cache while
+/// the chunks of input channels pass).
 pub const BAND_CELLS: usize = 256;
+
+/// The weights of a channel the block lacks.
+const ZEROS: [f32; CH] = [0.0; CH];
 
 /// Eight lanes: one SIMD register.
 type V = [f32; 8];
+
+/// A tile's inputs, one input channel a row: [`NR`] cells as two vectors.
+type Panel = [[V; 2]; CH];
 
 /// A 1×1 conv at stride `S` (1 or 2) for output rows `rows` (clipped to the map), written
 /// through `dst`; tiles `c.skip` marks inactive get its background.
@@ -50,34 +60,46 @@ pub fn rows<T: Elem, D: Dst, const S: usize>(c: Call<'_>, layer: &Packed<'_, T>,
     let band = BAND_CELLS.div_ceil(ow.max(1));
     let plane = (h * w).max(1);
     let end = rows.end.min(oh);
-    let mut staged = [[0.0f32; CO]; CH];
-    let mut panel = [[0.0f32; NR]; CH];
+    let mut staged = [[0.0f32; CH]; CO];
+    let mut panel = [[[0.0f32; 8]; 2]; CH];
+    // The weights are read in place when they are f32 (a channel's weights are one row of the
+    // `[co][ci]` layer), else a block's are widened into `staged` first. A packed tile serves
+    // every output channel in the first case, one block in the second.
+    let own = T::as_f32(layer.w);
+    let span = if own.is_some() { c_out.max(1) } else { CO };
     for y0 in (rows.start..end).step_by(band) {
-        for co0 in (0..c_out).step_by(CO) {
-            // The last block may be partial: its missing channels get zero weights, not stored.
-            let nco = CO.min(c_out - co0);
+        let y1 = (y0 + band).min(end);
+        for cb in (0..c_out).step_by(span) {
+            let cb_end = (cb + span).min(c_out);
             for ci0 in (0..c_in).step_by(CH) {
                 let nci = CH.min(c_in - ci0);
-                for (ci, d) in staged.iter_mut().enumerate().take(nci) {
-                    for (c, v) in d.iter_mut().enumerate() {
-                        let at = (co0 + c) * c_in + ci0 + ci;
-                        *v = if c < nco { layer.w.get(at).map_or(0.0, |v| v.to_f32()) } else { 0.0 };
+                if own.is_none() {
+                    for (c, d) in staged.iter_mut().enumerate().take(cb_end - cb) {
+                        let src = layer.w.get((cb + c) * c_in + ci0..).unwrap_or(&[]);
+                        for (v, &s) in d.iter_mut().zip(src).take(nci) {
+                            *v = s.to_f32();
+                        }
                     }
                 }
-                let chunk = Chunk { staged: &staged, first: ci0 == 0, last: ci0 + nci >= c_in };
-                for oy in y0..(y0 + band).min(end) {
-                    let mut ox0 = 0;
-                    while ox0 < ow {
-                        // 16-cell tiles, then one of 8 and a padded one for the rest of the row.
-                        let n = (ow - ox0).min(NR);
+                let (first, last) = (ci0 == 0, ci0 + nci >= c_in);
+                // The band's cells as lines of consecutive output cells: at stride 1 the whole
+                // band is one line (a 1×1 at stride 1 maps cell i of every input plane to cell i of
+                // the output: rows do not matter), at stride 2 every output row is one.
+                let lines = if S == 1 { 1 } else { y1 - y0 };
+                for l in 0..lines {
+                    let (at0, len, from) =
+                        if S == 1 { (y0 * ow, (y1 - y0) * ow, y0 * w) } else { ((y0 + l) * ow, ow, (y0 + l) * w * S) };
+                    let mut i = 0;
+                    while i < len {
+                        // 16-cell tiles, then one of 8 and a padded one for the rest of the line.
+                        let n = (len - i).min(NR);
                         let n = if n == NR || n < 8 { n } else { 8 };
-                        let (at, base) = (oy * ow + ox0, ci0 * plane + (oy * w + ox0) * S);
-                        let t = Tile { at, n, co0, nco };
-                        ox0 += n;
+                        let (at, base) = (at0 + i, ci0 * plane + from + i * S);
+                        i += n;
                         if let Some(k) = skip {
                             if k.inactive(at, n) {
-                                if chunk.first {
-                                    for c in co0..co0 + nco {
+                                if first {
+                                    for c in cb..cb_end {
                                         if let Some(o) = dst.cells(c, at, n) {
                                             o.fill(k.bg.get(c).copied().unwrap_or(0.0));
                                         }
@@ -86,19 +108,22 @@ pub fn rows<T: Elem, D: Dst, const S: usize>(c: Call<'_>, layer: &Packed<'_, T>,
                                 continue;
                             }
                         }
-                        // The tile's inputs of input channel ci0 + i: in place at stride 1 (whole
-                        // vectors), else packed into `panel` first (stride 2, a row's end).
-                        if S == 1 && (n == NR || n == 8) {
-                            let planes = x.get(base..).unwrap_or(&[]).chunks(plane).take(nci);
-                            tile(&chunk, &t, planes, accumulate, relu, layer, dst);
-                        } else {
-                            for (p, row) in panel.iter_mut().zip(x.get(base..).unwrap_or(&[]).chunks(plane)).take(nci) {
-                                for (j, v) in p.iter_mut().enumerate() {
-                                    *v = if j < n { row.get(j * S).copied().unwrap_or(0.0) } else { 0.0 };
-                                }
-                            }
-                            let planes = panel.iter().map(|p| &p[..]).take(nci);
-                            tile(&chunk, &t, planes, accumulate, relu, layer, dst);
+                        pack::<S>(&mut panel, x.get(base..).unwrap_or(&[]), plane, nci, n);
+                        for co0 in (cb..cb_end).step_by(CO) {
+                            // The last block may be partial: its missing channels get zero
+                            // weights and are not stored.
+                            let nco = CO.min(cb_end - co0);
+                            let weights = core::array::from_fn(|c| {
+                                let row = match own {
+                                    Some(w) => w.get((co0 + c) * c_in + ci0..),
+                                    None => staged.get(c).map(|r| &r[..]),
+                                };
+                                row.filter(|_| c < nco)
+                                    .and_then(|r| r.get(..nci))
+                                    .unwrap_or(ZEROS.get(..nci).unwrap_or(&[]))
+                            });
+                            let chunk = Chunk { weights, first, last };
+                            tile(&chunk, &Tile { at, n, co0, nco }, &panel, accumulate, relu, layer, dst);
                         }
                     }
                 }
@@ -107,66 +132,96 @@ pub fn rows<T: Elem, D: Dst, const S: usize>(c: Call<'_>, layer: &Packed<'_, T>,
     }
 }
 
+/// The tile's inputs of its `nci` input channels (planes of `plane` cells from `x` on) into
+/// `panel`: `n` cells at stride `S`, zeros after them. A whole tile is a plain copy at stride 1
+/// and every other value of 31 at stride 2.
+#[inline(always)]
+fn pack<const S: usize>(panel: &mut Panel, x: &[f32], plane: usize, nci: usize, n: usize) {
+    for (p, row) in panel.iter_mut().zip(x.chunks(plane)).take(nci) {
+        let lanes = p.as_flattened_mut();
+        if n == NR {
+            if S == 1 {
+                if let Some(src) = row.first_chunk::<NR>() {
+                    lanes.copy_from_slice(src);
+                    continue;
+                }
+            } else if let Some(src) = row.first_chunk::<{ 2 * NR - 1 }>() {
+                for (v, &s) in lanes.iter_mut().zip(src.iter().step_by(2)) {
+                    *v = s;
+                }
+                continue;
+            }
+        }
+        for (j, v) in lanes.iter_mut().enumerate() {
+            *v = if j < n { row.get(j * S).copied().unwrap_or(0.0) } else { 0.0 };
+        }
+    }
+}
+
 /// One tile over one chunk: groups of 4 channels × 16 cells, or 8 channels × 8 cells.
 #[inline(always)]
-fn tile<'x, T: Elem, D: Dst>(
+fn tile<T: Elem, D: Dst>(
     chunk: &Chunk<'_>,
     tile: &Tile,
-    planes: impl Iterator<Item = &'x [f32]> + Clone,
+    panel: &Panel,
     accumulate: bool,
     relu: bool,
     layer: &Packed<'_, T>,
     dst: &mut D,
 ) {
     let mut acc = [[[0.0f32; 8]; 2]; 4];
-    let mut r0 = 0;
-    while r0 < tile.nco {
-        if tile.n == NR {
-            start(chunk, tile, r0, &mut acc, accumulate, layer, dst);
-            let [[mut a0, mut b0], [mut a1, mut b1], [mut a2, mut b2], [mut a3, mut b3]] = acc;
-            for (xs, wv) in planes.clone().zip(chunk.staged.iter()) {
-                let (Some(xa), Some(xb), Some(&[w0, w1, w2, w3])) = (
-                    xs.first_chunk::<8>(),
-                    xs.get(8..).and_then(|v| v.first_chunk::<8>()),
-                    wv.get(r0..).and_then(|v| v.first_chunk::<4>()),
-                ) else {
-                    continue;
-                };
-                madd(&mut a0, xa, w0, FUSE);
-                madd(&mut b0, xb, w0, FUSE);
-                madd(&mut a1, xa, w1, FUSE);
-                madd(&mut b1, xb, w1, FUSE);
-                madd(&mut a2, xa, w2, FUSE);
-                madd(&mut b2, xb, w2, FUSE);
-                madd(&mut a3, xa, w3, FUSE);
-                madd(&mut b3, xb, w3, FUSE);
-            }
-            acc = [[a0, b0], [a1, b1], [a2, b2], [a3, b3]];
-            store(chunk, tile, r0, &acc, relu, dst);
-            r0 += 4;
-        } else {
-            start(chunk, tile, r0, &mut acc, accumulate, layer, dst);
-            let [[mut a0, mut a1], [mut a2, mut a3], [mut a4, mut a5], [mut a6, mut a7]] = acc;
-            for (xs, wv) in planes.clone().zip(chunk.staged.iter()) {
-                let (Some(xa), Some(&[w0, w1, w2, w3, w4, w5, w6, w7])) =
-                    (xs.first_chunk::<8>(), wv.get(r0..).and_then(|v| v.first_chunk::<8>()))
-                else {
-                    continue;
-                };
-                madd(&mut a0, xa, w0, FUSE);
-                madd(&mut a1, xa, w1, FUSE);
-                madd(&mut a2, xa, w2, FUSE);
-                madd(&mut a3, xa, w3, FUSE);
-                madd(&mut a4, xa, w4, FUSE);
-                madd(&mut a5, xa, w5, FUSE);
-                madd(&mut a6, xa, w6, FUSE);
-                madd(&mut a7, xa, w7, FUSE);
-            }
-            acc = [[a0, a1], [a2, a3], [a4, a5], [a6, a7]];
-            store(chunk, tile, r0, &acc, relu, dst);
-            r0 += 8;
+    let (mr, _) = group_shape(tile.n);
+    for g in 0..tile.nco.div_ceil(mr) {
+        let r0 = g * mr;
+        start(chunk, tile, r0, &mut acc, accumulate, layer, dst);
+        let w = chunk.weights.get(r0..).unwrap_or(&[]);
+        match (tile.n == NR, w.first_chunk::<4>(), w.first_chunk::<8>()) {
+            (true, Some(w), _) => sums16(panel, w, &mut acc),
+            (false, _, Some(w)) => sums8(panel, w, &mut acc),
+            // A group starts at a multiple of its size inside the 16 channels of a block.
+            _ => debug_assert!(false, "1×1 group at {r0} of a {}-cell tile", tile.n),
         }
+        store(chunk, tile, r0, &acc, relu, dst);
     }
+}
+
+/// A group of 4 channels over 16 cells (their weight rows `w`, one value an input channel): per
+/// input channel two vectors of inputs, each channel's weight broadcast, eight multiply-adds.
+#[inline(always)]
+fn sums16(panel: &Panel, w: &[&[f32]; 4], acc: &mut [[V; 2]; 4]) {
+    let [[mut a0, mut b0], [mut a1, mut b1], [mut a2, mut b2], [mut a3, mut b3]] = *acc;
+    let [r0, r1, r2, r3] = *w;
+    let steps = panel.iter().zip(r0).zip(r1).zip(r2).zip(r3);
+    for (((([xa, xb], &w0), &w1), &w2), &w3) in steps {
+        madd(&mut a0, xa, w0, FUSE);
+        madd(&mut b0, xb, w0, FUSE);
+        madd(&mut a1, xa, w1, FUSE);
+        madd(&mut b1, xb, w1, FUSE);
+        madd(&mut a2, xa, w2, FUSE);
+        madd(&mut b2, xb, w2, FUSE);
+        madd(&mut a3, xa, w3, FUSE);
+        madd(&mut b3, xb, w3, FUSE);
+    }
+    *acc = [[a0, b0], [a1, b1], [a2, b2], [a3, b3]];
+}
+
+/// A group of 8 channels over 8 cells: one vector of inputs, eight weights.
+#[inline(always)]
+fn sums8(panel: &Panel, w: &[&[f32]; 8], acc: &mut [[V; 2]; 4]) {
+    let [[mut a0, mut a1], [mut a2, mut a3], [mut a4, mut a5], [mut a6, mut a7]] = *acc;
+    let [r0, r1, r2, r3, r4, r5, r6, r7] = *w;
+    let steps = panel.iter().zip(r0).zip(r1).zip(r2).zip(r3).zip(r4).zip(r5).zip(r6).zip(r7);
+    for (((((((([xa, _], &w0), &w1), &w2), &w3), &w4), &w5), &w6), &w7) in steps {
+        madd(&mut a0, xa, w0, FUSE);
+        madd(&mut a1, xa, w1, FUSE);
+        madd(&mut a2, xa, w2, FUSE);
+        madd(&mut a3, xa, w3, FUSE);
+        madd(&mut a4, xa, w4, FUSE);
+        madd(&mut a5, xa, w5, FUSE);
+        madd(&mut a6, xa, w6, FUSE);
+        madd(&mut a7, xa, w7, FUSE);
+    }
+    *acc = [[a0, a1], [a2, a3], [a4, a5], [a6, a7]];
 }
 
 /// Whether this build fuses the 1×1 steps ([`fuses`]).
@@ -234,10 +289,10 @@ fn store<D: Dst>(chunk: &Chunk<'_>, tile: &Tile, r0: usize, acc: &[[V; 2]; 4], r
     }
 }
 
-/// One chunk of input channels: their staged weights (`[ci][co]` of the block), and whether it
+/// One chunk of input channels: each block channel's weights of them, and whether it
 /// is the first (the sum starts from the bias) and the last (ReLU applies).
 struct Chunk<'a> {
-    staged: &'a [[f32; CO]; CH],
+    weights: [&'a [f32]; CO],
     first: bool,
     last: bool,
 }
