@@ -26,7 +26,7 @@
 use core::ops::Range;
 
 use crate::model::weights::Packed;
-use crate::nn::conv::{out_size, Call};
+use crate::nn::conv::{out_size, Call, Skip};
 use crate::nn::fast_step::{fuses, madd, Dst};
 use crate::num::Elem;
 
@@ -51,7 +51,8 @@ type V = [f32; 8];
 type Panel = [[V; 2]; CH];
 
 /// A 1×1 conv at stride `S` (1 or 2) for output rows `rows` (clipped to the map), written
-/// through `dst`; tiles `c.skip` marks inactive get its background.
+/// through `dst`; cells `c.skip` marks inactive get its background (whole inactive tiles are not
+/// computed).
 pub fn rows<T: Elem, D: Dst, const S: usize>(c: Call<'_>, layer: &Packed<'_, T>, dst: &mut D, rows: Range<usize>) {
     let Call { x, s, accumulate, relu, skip } = c;
     let (h, w) = (s.h, s.w);
@@ -122,7 +123,7 @@ pub fn rows<T: Elem, D: Dst, const S: usize>(c: Call<'_>, layer: &Packed<'_, T>,
                                     .and_then(|r| r.get(..nci))
                                     .unwrap_or(ZEROS.get(..nci).unwrap_or(&[]))
                             });
-                            let chunk = Chunk { weights, first, last };
+                            let chunk = Chunk { weights, skip, first, last };
                             tile(&chunk, &Tile { at, n, co0, nco }, &panel, accumulate, relu, layer, dst);
                         }
                     }
@@ -281,18 +282,33 @@ fn store<D: Dst>(chunk: &Chunk<'_>, tile: &Tile, r0: usize, acc: &[[V; 2]; 4], r
     let lanes = acc.as_flattened().as_flattened();
     for r in 0..mr.min(tile.nco.saturating_sub(r0)) {
         let own = lanes.get(r * nv * 8..(r + 1) * nv * 8).unwrap_or_default();
-        if let Some(o) = dst.cells(tile.co0 + r0 + r, tile.at, tile.n) {
+        let c = tile.co0 + r0 + r;
+        // After the last chunk a cell the mask marks inactive gets the background, as a whole
+        // inactive tile does: each cell's value is then the same whichever tile it falls in (a
+        // line's tiles cross rows, and a call's first row moves them).
+        let mask = chunk
+            .skip
+            .filter(|_| chunk.last)
+            .and_then(|k| Some((k.mask.get(tile.at..tile.at + tile.n)?, k.bg.get(c).copied().unwrap_or(0.0))));
+        if let Some(o) = dst.cells(c, tile.at, tile.n) {
             for (d, &v) in o.iter_mut().zip(own) {
                 *d = if relu && chunk.last { v.max(0.0) } else { v };
+            }
+            if let Some((m, bg)) = mask {
+                for (d, _) in o.iter_mut().zip(m).filter(|(_, &a)| a == 0) {
+                    *d = bg;
+                }
             }
         }
     }
 }
 
 /// One chunk of input channels: each block channel's weights of them, and whether it
-/// is the first (the sum starts from the bias) and the last (ReLU applies).
+/// is the first (the sum starts from the bias) and the last (ReLU applies, inactive cells get the
+/// background).
 struct Chunk<'a> {
     weights: [&'a [f32]; CO],
+    skip: Option<Skip<'a>>,
     first: bool,
     last: bool,
 }

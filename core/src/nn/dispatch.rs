@@ -231,6 +231,8 @@ mod tests {
             (8, 32, 30, 40, 3, 1),
             (8, 40, 30, 40, 3, 2),
             (20, 64, 20, 24, 1, 1),
+            // A 1×1 at stride 1 whose odd block is split by rows: its lines of cells cross rows.
+            (20, 48, 20, 25, 1, 1),
             (16, 80, 30, 30, 1, 2),
         ] {
             let (oh, ow) = (out_size(h, k, st), out_size(w, k, st));
