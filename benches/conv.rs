@@ -18,7 +18,11 @@ use kpbev_core::internal::nn::dispatch::{conv2d_par, Auto};
 fn bench(c: &mut Criterion) {
     let peak = kpbev::peak::fma_gflops_one_thread(1.0);
     let peak2 = kpbev::peak::fma_gflops(2, 1.0);
-    eprintln!("FMA peak (this build, fma {}): {peak:.1} GFLOP/s one thread, {peak2:.1} two", kpbev::peak::has_fma());
+    eprintln!(
+        "FMA peak (this build, fma {}, {} lanes): {peak:.1} GFLOP/s one thread, {peak2:.1} two",
+        kpbev::peak::has_fma(),
+        kpbev::peak::LANES
+    );
     // (name, c_in, c_out, h, w, k, stride)
     let shapes = [
         ("stem0 64->32 192x192 3x3", 64, 32, 192, 192, 3, 1),

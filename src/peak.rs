@@ -1,19 +1,23 @@
-//! This machine's f32 multiply-add peak, measured: independent chains of 8-wide fused
-//! multiply-adds (`f32::mul_add`, one FMA instruction each when the build has the `fma` target
-//! feature, e.g. `-C target-cpu=native`), enough chains to cover the FMA latency of two
-//! pipes. The theoretical peak it is compared with is `cores × clock × lanes × 2 pipes × 2`
-//! (AVX2: 8 f32 lanes), the clock read from `/proc/cpuinfo`.
+//! This machine's f32 multiply-add peak, measured: independent chains of the 1×1 kernel's own
+//! step (`fast_step::madd_lanes`: one fused multiply-add of [`LANES`] lanes, 8 with AVX2 + FMA
+//! and 16 where the build targets AVX-512, e.g. `-C target-cpu=native` on a server x86; a
+//! multiply and an add where the build has no FMA), enough chains to cover the FMA latency of
+//! two pipes. The theoretical peak it is compared with is `cores × clock × lanes × 2 pipes × 2`,
+//! the clock read from `/proc/cpuinfo`.
 
 use std::hint::black_box;
 use std::time::Instant;
 
+use kpbev_core::internal::nn::fast_step::{madd_lanes, FUSED};
+
 /// Independent accumulator vectors (FMA latency 4–5 cycles × 2 pipes < 12).
 const CHAINS: usize = 12;
-/// f32 lanes per vector (AVX2).
-pub const LANES: usize = 8;
+/// f32 lanes per vector of this build's widest FMA (the kernel's).
+pub use kpbev_core::internal::nn::fast_step::LANES;
 
 #[inline(never)]
 fn chains(n: u64, a: f32, b: f32) -> [[f32; LANES]; CHAINS] {
+    let a = [a; LANES];
     let mut acc = [[0.0f32; LANES]; CHAINS];
     for (i, r) in acc.iter_mut().enumerate() {
         for (j, v) in r.iter_mut().enumerate() {
@@ -22,9 +26,7 @@ fn chains(n: u64, a: f32, b: f32) -> [[f32; LANES]; CHAINS] {
     }
     for _ in 0..n {
         for r in acc.iter_mut() {
-            for v in r.iter_mut() {
-                *v = v.mul_add(a, b);
-            }
+            madd_lanes(r, &a, b, FUSED);
         }
     }
     acc
@@ -56,12 +58,12 @@ pub fn cpu_mhz() -> Option<f64> {
     s.lines().find(|l| l.starts_with("cpu MHz"))?.split(':').nth(1)?.trim().parse().ok()
 }
 
-/// Theoretical f32 peak in GFLOP/s of `threads` cores at `mhz` with two 8-wide FMA pipes.
+/// Theoretical f32 peak in GFLOP/s of `threads` cores at `mhz` with two [`LANES`]-wide FMA pipes.
 pub fn theoretical_gflops(threads: usize, mhz: f64) -> f64 {
     threads as f64 * mhz * 1e-3 * (LANES * 2 * 2) as f64
 }
 
-/// Whether this build turns `mul_add` into FMA instructions.
+/// Whether this build's kernels (and the chains) use FMA instructions.
 pub fn has_fma() -> bool {
     cfg!(target_feature = "fma")
 }
@@ -71,11 +73,11 @@ pub fn has_fma() -> bool {
 pub fn report(threads: usize, seconds: f64) -> String {
     let got = fma_gflops(threads, seconds);
     let fma = if has_fma() { "FMA instructions" } else { "no FMA in this build: use -C target-cpu=native" };
-    let mut t = format!("fma peak ({threads} thread(s), this build, {fma}): {got:.1} GFLOP/s\n");
+    let mut t = format!("fma peak ({threads} thread(s), this build, {fma}, {LANES} lanes): {got:.1} GFLOP/s\n");
     if let Some(mhz) = cpu_mhz() {
         let th = theoretical_gflops(threads, mhz);
         t.push_str(&format!(
-            "theoretical at the nominal {mhz:.0} MHz (2 pipes x 8 lanes x 2 flops): {th:.1} GFLOP/s; measured = {:.0} % (boost clocks exceed 100 %)\n",
+            "theoretical at the nominal {mhz:.0} MHz (2 pipes x {LANES} lanes x 2 flops): {th:.1} GFLOP/s; measured = {:.0} % (boost clocks exceed 100 %)\n",
             100.0 * got / th
         ));
     }

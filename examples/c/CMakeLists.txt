@@ -35,6 +35,10 @@ option(KPBEV_BUILD_EXAMPLES "Build the examples and tests (default: only when th
 set(KPBEV_LIB_DIR "" CACHE PATH "Folder with a prebuilt libkpbev_ffi.a and libkpbev_ffi.so; empty: build them with cargo")
 set(KPBEV_INCLUDE_DIR "${KPBEV_REPO_ROOT}/include" CACHE PATH "Folder with kpbev.h")
 set(KPBEV_CARGO_TARGET_DIR "${KPBEV_REPO_ROOT}/target" CACHE PATH "cargo's target directory (when building with cargo)")
+# What `cargo build --release` builds for the library: the C library's package alone by default;
+# examples/c/run-tests.sh passes --workspace, the selection scripts/test has built already
+# (another selection unifies other features and compiles the dependencies again).
+set(KPBEV_CARGO_BUILD_ARGS "-p;kpbev-ffi" CACHE STRING "Package selection of the library's cargo build (a ;-list)")
 set(KPBEV_TEST_MODEL "" CACHE FILEPATH "Model file for the tests (ctest); empty: no tests are added")
 set(KPBEV_ASTYX_DIR "${KPBEV_REPO_ROOT}/../shared/datasets/astyx-hires2019/radar_6455" CACHE PATH "Astyx radar_6455 folder for the tests")
 
@@ -51,10 +55,10 @@ else()
     # Always run: cargo decides what is out of date (a no-op build takes a fraction of a second).
     add_custom_target(kpbev_cargo_build
         COMMAND ${CMAKE_COMMAND} -E env "CARGO_TARGET_DIR=${KPBEV_CARGO_TARGET_DIR}"
-                ${KPBEV_CARGO} build --release -p kpbev-ffi
+                ${KPBEV_CARGO} build --release ${KPBEV_CARGO_BUILD_ARGS}
         WORKING_DIRECTORY "${KPBEV_REPO_ROOT}"
         BYPRODUCTS "${_kpbev_lib_dir}/libkpbev_ffi.a" "${_kpbev_lib_dir}/libkpbev_ffi.so"
-        COMMENT "cargo build --release -p kpbev-ffi"
+        COMMENT "cargo build --release ${KPBEV_CARGO_BUILD_ARGS}"
         USES_TERMINAL)
 endif()
 set(KPBEV_STATIC_LIBRARY "${_kpbev_lib_dir}/libkpbev_ffi.a")

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The C API end to end (scripts/test runs it as the "c api" step):
-#   1. builds the release library (cargo build --release -p kpbev-ffi) and the kpbev CLI,
+#   1. builds the release library and the kpbev CLI (cargo build --release --workspace),
 #   2. takes the committed tiny model tests/fixtures/model-v1.safetensors (kppillarsbev-ms with
 #      8-channel layers on a reduced Astyx grid, f16: every layer kind, a few ms a frame),
 #   3. configures and builds the CMake project examples/c into target/c-build (every program
@@ -42,9 +42,12 @@ else
     say "warning: $astyx is absent: the frame programs will print that they skip"
 fi
 
-say "cargo build --release -p kpbev-ffi, and the kpbev CLI"
-cargo build --release -p kpbev-ffi
-cargo build --release -p kpbev --bin kpbev
+# The whole workspace's libraries and binaries (the C library and the kpbev CLI among them): the
+# artifacts scripts/test's release build made, so nothing is compiled again there. Building
+# `-p kpbev-ffi` alone unifies other features and compiled the dependency tree a second time
+# (348 s of a clean .ci/run here, 2026-12-20).
+say "cargo build --release --workspace (the C library and the kpbev CLI)"
+cargo build --release --workspace
 
 say "model: tests/fixtures/model-v1.safetensors"
 cp tests/fixtures/model-v1.safetensors "$model"
@@ -55,6 +58,7 @@ cmake -S examples/c -B "$build" \
     -DKPBEV_TEST_MODEL="$model" \
     -DKPBEV_ASTYX_DIR="$astyx" \
     -DKPBEV_CARGO_TARGET_DIR="$target" \
+    -DKPBEV_CARGO_BUILD_ARGS=--workspace \
     -DCMAKE_INSTALL_PREFIX="$install"
 cmake --build "$build" -j "$jobs"
 for f in kpbev.pc kpbevConfig.cmake kpbevConfigVersion.cmake; do

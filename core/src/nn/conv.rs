@@ -304,6 +304,7 @@ pub(crate) mod suite {
         (40, 32, 10, 18, 3, 2),
         (33, 25, 6, 10, 1, 1),
         (64, 16, 5, 9, 1, 2),
+        (20, 24, 4, 67, 1, 2), // a stride-2 1×1 row of two 16-lane vectors and more
         // Shapes only the reference takes.
         (3, 4, 7, 9, 5, 1),
         (2, 3, 9, 8, 3, 3),

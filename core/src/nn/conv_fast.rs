@@ -80,6 +80,10 @@ static ZERO: [f32; 2 * XC + 1] = [0.0; 2 * XC + 1];
 /// f32 `[ci][tap][co]` (the block's 16 weights of one tap side by side), then every tile sums
 /// over the chunk. Between chunks a tile's partial sums wait in `out` (exact f32 values), so
 /// each element still sums bias, then input channels, rows, columns in order.
+///
+/// Never inlined, as the 1×1 kernel: the staged weights (36 KiB) get a frame of their own, not
+/// one beside the 1×1's panel in [`Fast::rows`] (every preset runs on a 64 KiB stack).
+#[inline(never)]
 fn run<T: Elem, D: Dst, const K: usize, const KK: usize, const S: usize, const WIN: usize>(
     c: Call<'_>,
     layer: &Packed<'_, T>,

@@ -1,19 +1,22 @@
 //! The fast kernel's 1×1 convs (stride 1 or 2) over f32 maps, as a matrix product whose vector
-//! lanes are output cells. A tile is [`NR`] = 16 consecutive output cells (two 8-wide vectors; 8
-//! at a line's end) × 4 output channels (8 for an 8-cell tile): eight accumulators held in
-//! registers over the input channels. One step is one input channel: two vector loads of the
-//! tile's inputs, each channel's weight broadcast once, eight multiply-adds of 8 lanes.
+//! lanes are output cells. A tile is two vectors of `L` consecutive output cells (one at a line's
+//! end) × a group of output channels ([`group_shape`]): 8 or 16 accumulators held in registers
+//! over the input channels, enough to cover the FMA latency of two pipes. One step is one input
+//! channel: the tile's input vectors loaded, each channel's weight broadcast once, a multiply-add
+//! per accumulator. `L` is the build's [`LANES`] (16 where it targets AVX-512, else 8: 16- or
+//! 32-cell tiles); the tests run both widths in every build, and they give the same bits.
 //!
 //! Why not the 3×3 tiling of `conv_fast.rs` (16 channels × 4 cells, the inputs broadcast): a 1×1
 //! has one tap per input channel, so that tile reads 4 cells of every input plane per step and
 //! transposes its results into the `[c, cells]` output; on large maps (the paper backbone's
 //! bottlenecks) it ran below the reference kernel in `benches/conv.rs`. Here:
 //! - at stride 1 the cells of a band of rows are one line (cell i of every input plane makes
-//!   cell i of the output), so narrow maps (24 or 12 cells wide) fill whole 16-cell tiles;
-//! - a tile's inputs ([`CH`] input channels at a time) are packed once into a 4 KiB panel on
-//!   the stack and serve every output channel from L1, 4 (or 8) at a time;
+//!   cell i of the output), so narrow maps (24 or 12 cells wide) fill whole tiles;
+//! - a tile's inputs ([`CH`] = 128 input channels at a time: most 1×1s in one chunk) are packed
+//!   once into an 8 KiB panel (16 KiB with AVX-512) on the stack and serve every output channel
+//!   from L1, a group at a time;
 //! - f32 weights are read in place (a channel's are one row of the `[co][ci]` layer); f16 ones
-//!   are widened for a block of [`CO`] channels at a time into 4 KiB of stack, and a tile then
+//!   are widened for a block of [`CO`] channels at a time into 8 KiB of stack, and a tile then
 //!   serves that block;
 //! - rows go in bands of about [`BAND_CELLS`] cells, so that a band's inputs and the partial
 //!   sums of its output stay in cache across chunks of input channels.
@@ -27,16 +30,16 @@ use core::ops::Range;
 
 use crate::model::weights::Packed;
 use crate::nn::conv::{out_size, Call, Skip};
-use crate::nn::fast_step::{fuses, madd, Dst};
+use crate::nn::fast_step::{fuses, madd_lanes as madd, Dst, LANES};
 use crate::num::Elem;
 
-/// Output cells per tile (two 8-wide vectors).
-pub const NR: usize = 16;
-/// Output channels per block (four groups of 4 for a 16-cell tile).
+/// Output channels per block (whole groups of every tile shape: [`group_shape`]).
 pub const CO: usize = 16;
-/// Input channels a packed tile holds (`CH · NR · 4` = 4 KiB on the stack), and whose f16
-/// weights are widened at a time (as much again).
-pub const CH: usize = 64;
+/// Input channels a packed tile holds (`CH · 2L · 4` bytes on the stack: 8 KiB, 16 with
+/// AVX-512), and whose f16 weights are widened at a time (8 KiB). 128 rather than 64: a
+/// chunk's start and store of the partial sums cost as much as a short chunk's sums (1.0–1.5×
+/// faster at 8 lanes, `docs/benchmarks.md`); 16 and 32 were slower.
+pub const CH: usize = 128;
 /// Output cells a band of rows holds at least (its inputs and partial sums stay in cache while
 /// the chunks of input channels pass).
 pub const BAND_CELLS: usize = 256;
@@ -44,16 +47,26 @@ pub const BAND_CELLS: usize = 256;
 /// The weights of a channel the block lacks.
 const ZEROS: [f32; CH] = [0.0; CH];
 
-/// Eight lanes: one SIMD register.
-type V = [f32; 8];
-
-/// A tile's inputs, one input channel a row: [`NR`] cells as two vectors.
-type Panel = [[V; 2]; CH];
+/// A tile's inputs, one input channel a row: `2L` cells as two vectors.
+type Panel<const L: usize> = [[[f32; L]; 2]; CH];
 
 /// A 1×1 conv at stride `S` (1 or 2) for output rows `rows` (clipped to the map), written
-/// through `dst`; cells `c.skip` marks inactive get its background (whole inactive tiles are not
-/// computed).
+/// through `dst`, with this build's vector width ([`LANES`]); cells `c.skip` marks inactive get
+/// its background (whole inactive tiles are not computed).
 pub fn rows<T: Elem, D: Dst, const S: usize>(c: Call<'_>, layer: &Packed<'_, T>, dst: &mut D, rows: Range<usize>) {
+    rows_at::<T, D, S, LANES>(c, layer, dst, rows);
+}
+
+/// [`rows`] with vectors of `L` lanes (8 or 16: the same bits at either width). Never inlined:
+/// its panel and staged weights (up to 24 KiB) get a frame of their own, not one beside the 3×3
+/// kernel's in the caller (`tests/core_threads.rs` runs every preset on a 64 KiB stack).
+#[inline(never)]
+pub fn rows_at<T: Elem, D: Dst, const S: usize, const L: usize>(
+    c: Call<'_>,
+    layer: &Packed<'_, T>,
+    dst: &mut D,
+    rows: Range<usize>,
+) {
     let Call { x, s, accumulate, relu, skip } = c;
     let (h, w) = (s.h, s.w);
     let (c_in, c_out) = (layer.c_in, layer.c_out);
@@ -62,7 +75,7 @@ pub fn rows<T: Elem, D: Dst, const S: usize>(c: Call<'_>, layer: &Packed<'_, T>,
     let plane = (h * w).max(1);
     let end = rows.end.min(oh);
     let mut staged = [[0.0f32; CH]; CO];
-    let mut panel = [[[0.0f32; 8]; 2]; CH];
+    let mut panel = [[[0.0f32; L]; 2]; CH];
     // The weights are read in place when they are f32 (a channel's weights are one row of the
     // `[co][ci]` layer), else a block's are widened into `staged` first. A packed tile serves
     // every output channel in the first case, one block in the second.
@@ -92,9 +105,10 @@ pub fn rows<T: Elem, D: Dst, const S: usize>(c: Call<'_>, layer: &Packed<'_, T>,
                         if S == 1 { (y0 * ow, (y1 - y0) * ow, y0 * w) } else { ((y0 + l) * ow, ow, (y0 + l) * w * S) };
                     let mut i = 0;
                     while i < len {
-                        // 16-cell tiles, then one of 8 and a padded one for the rest of the line.
-                        let n = (len - i).min(NR);
-                        let n = if n == NR || n < 8 { n } else { 8 };
+                        // Two-vector tiles, then one of a vector and a padded one for the rest of
+                        // the line.
+                        let n = (len - i).min(2 * L);
+                        let n = if n == 2 * L || n < L { n } else { L };
                         let (at, base) = (at0 + i, ci0 * plane + from + i * S);
                         i += n;
                         if let Some(k) = skip {
@@ -109,7 +123,7 @@ pub fn rows<T: Elem, D: Dst, const S: usize>(c: Call<'_>, layer: &Packed<'_, T>,
                                 continue;
                             }
                         }
-                        pack::<S>(&mut panel, x.get(base..).unwrap_or(&[]), plane, nci, n);
+                        pack::<S, L>(&mut panel, x.get(base..).unwrap_or(&[]), plane, nci, n);
                         for co0 in (cb..cb_end).step_by(CO) {
                             // The last block may be partial: its missing channels get zero
                             // weights and are not stored.
@@ -135,62 +149,70 @@ pub fn rows<T: Elem, D: Dst, const S: usize>(c: Call<'_>, layer: &Packed<'_, T>,
 
 /// The tile's inputs of its `nci` input channels (planes of `plane` cells from `x` on) into
 /// `panel`: `n` cells at stride `S`, zeros after them. A whole tile is a plain copy at stride 1
-/// and every other value of 31 at stride 2.
+/// and every other value of `4L − 1` at stride 2.
 #[inline(always)]
-fn pack<const S: usize>(panel: &mut Panel, x: &[f32], plane: usize, nci: usize, n: usize) {
+fn pack<const S: usize, const L: usize>(panel: &mut Panel<L>, x: &[f32], plane: usize, nci: usize, n: usize) {
     for (p, row) in panel.iter_mut().zip(x.chunks(plane)).take(nci) {
-        let lanes = p.as_flattened_mut();
-        if n == NR {
+        if n == 2 * L {
             if S == 1 {
-                if let Some(src) = row.first_chunk::<NR>() {
-                    lanes.copy_from_slice(src);
-                    continue;
+                if let Some((a, rest)) = row.split_first_chunk::<L>() {
+                    if let Some(b) = rest.first_chunk::<L>() {
+                        *p = [*a, *b];
+                        continue;
+                    }
                 }
-            } else if let Some(src) = row.first_chunk::<{ 2 * NR - 1 }>() {
-                for (v, &s) in lanes.iter_mut().zip(src.iter().step_by(2)) {
-                    *v = s;
+            } else {
+                // Pairs of input cells: an output cell reads the first of each.
+                let (pairs, _) = row.as_chunks::<2>();
+                if let Some((a, rest)) = pairs.split_first_chunk::<L>() {
+                    if let Some(b) = rest.first_chunk::<L>() {
+                        *p = [a.map(|v| v[0]), b.map(|v| v[0])];
+                        continue;
+                    }
                 }
-                continue;
             }
         }
-        for (j, v) in lanes.iter_mut().enumerate() {
+        for (j, v) in p.as_flattened_mut().iter_mut().enumerate() {
             *v = if j < n { row.get(j * S).copied().unwrap_or(0.0) } else { 0.0 };
         }
     }
 }
 
-/// One tile over one chunk: groups of 4 channels × 16 cells, or 8 channels × 8 cells.
+/// One tile over one chunk, a group of channels at a time ([`group_shape`]).
 #[inline(always)]
-fn tile<T: Elem, D: Dst>(
+fn tile<T: Elem, D: Dst, const L: usize>(
     chunk: &Chunk<'_>,
     tile: &Tile,
-    panel: &Panel,
+    panel: &Panel<L>,
     accumulate: bool,
     relu: bool,
     layer: &Packed<'_, T>,
     dst: &mut D,
 ) {
-    let mut acc = [[[0.0f32; 8]; 2]; 4];
-    let (mr, _) = group_shape(tile.n);
+    let mut acc = [[0.0f32; L]; 16];
+    let (mr, nv) = group_shape::<L>(tile.n);
     for g in 0..tile.nco.div_ceil(mr) {
         let r0 = g * mr;
-        start(chunk, tile, r0, &mut acc, accumulate, layer, dst);
+        let group = Group { r0, channels: mr, lanes: nv * L };
+        start(chunk, tile, &group, acc.as_flattened_mut(), accumulate, layer, dst);
         let w = chunk.weights.get(r0..).unwrap_or(&[]);
-        match (tile.n == NR, w.first_chunk::<4>(), w.first_chunk::<8>()) {
-            (true, Some(w), _) => sums16(panel, w, &mut acc),
-            (false, _, Some(w)) => sums8(panel, w, &mut acc),
-            // A group starts at a multiple of its size inside the 16 channels of a block.
-            _ => debug_assert!(false, "1×1 group at {r0} of a {}-cell tile", tile.n),
-        }
-        store(chunk, tile, r0, &acc, relu, dst);
+        // A group starts at a multiple of its size inside the 16 channels of a block.
+        let done = match (mr, nv) {
+            (4, 2) => acc.first_chunk_mut::<8>().zip(w.first_chunk::<4>()).map(|(a, w)| sums4x2(panel, w, a)),
+            (8, 1) => acc.first_chunk_mut::<8>().zip(w.first_chunk::<8>()).map(|(a, w)| sums8x1(panel, w, a)),
+            _ => w.first_chunk::<8>().map(|w| sums8x2(panel, w, &mut acc)),
+        };
+        debug_assert!(done.is_some(), "1×1 group at {r0} of a {}-cell tile", tile.n);
+        store(chunk, tile, &group, acc.as_flattened(), relu, dst);
     }
 }
 
-/// A group of 4 channels over 16 cells (their weight rows `w`, one value an input channel): per
-/// input channel two vectors of inputs, each channel's weight broadcast, eight multiply-adds.
+/// A group of 4 channels over two vectors of cells (their weight rows `w`, one value an input
+/// channel; accumulators channel after channel): per input channel two vectors of inputs, each
+/// channel's weight broadcast, eight multiply-adds.
 #[inline(always)]
-fn sums16(panel: &Panel, w: &[&[f32]; 4], acc: &mut [[V; 2]; 4]) {
-    let [[mut a0, mut b0], [mut a1, mut b1], [mut a2, mut b2], [mut a3, mut b3]] = *acc;
+fn sums4x2<const L: usize>(panel: &Panel<L>, w: &[&[f32]; 4], acc: &mut [[f32; L]; 8]) {
+    let [mut a0, mut b0, mut a1, mut b1, mut a2, mut b2, mut a3, mut b3] = *acc;
     let [r0, r1, r2, r3] = *w;
     let steps = panel.iter().zip(r0).zip(r1).zip(r2).zip(r3);
     for (((([xa, xb], &w0), &w1), &w2), &w3) in steps {
@@ -203,13 +225,13 @@ fn sums16(panel: &Panel, w: &[&[f32]; 4], acc: &mut [[V; 2]; 4]) {
         madd(&mut a3, xa, w3, FUSE);
         madd(&mut b3, xb, w3, FUSE);
     }
-    *acc = [[a0, b0], [a1, b1], [a2, b2], [a3, b3]];
+    *acc = [a0, b0, a1, b1, a2, b2, a3, b3];
 }
 
-/// A group of 8 channels over 8 cells: one vector of inputs, eight weights.
+/// A group of 8 channels over one vector of cells: one vector of inputs, eight weights.
 #[inline(always)]
-fn sums8(panel: &Panel, w: &[&[f32]; 8], acc: &mut [[V; 2]; 4]) {
-    let [[mut a0, mut a1], [mut a2, mut a3], [mut a4, mut a5], [mut a6, mut a7]] = *acc;
+fn sums8x1<const L: usize>(panel: &Panel<L>, w: &[&[f32]; 8], acc: &mut [[f32; L]; 8]) {
+    let [mut a0, mut a1, mut a2, mut a3, mut a4, mut a5, mut a6, mut a7] = *acc;
     let [r0, r1, r2, r3, r4, r5, r6, r7] = *w;
     let steps = panel.iter().zip(r0).zip(r1).zip(r2).zip(r3).zip(r4).zip(r5).zip(r6).zip(r7);
     for (((((((([xa, _], &w0), &w1), &w2), &w3), &w4), &w5), &w6), &w7) in steps {
@@ -222,66 +244,101 @@ fn sums8(panel: &Panel, w: &[&[f32]; 8], acc: &mut [[V; 2]; 4]) {
         madd(&mut a6, xa, w6, FUSE);
         madd(&mut a7, xa, w7, FUSE);
     }
-    *acc = [[a0, a1], [a2, a3], [a4, a5], [a6, a7]];
+    *acc = [a0, a1, a2, a3, a4, a5, a6, a7];
+}
+
+/// A group of 8 channels over two vectors of cells (the AVX-512 tile: 16 accumulators of the 32
+/// registers): two vectors of inputs, eight weights, sixteen multiply-adds.
+#[inline(always)]
+fn sums8x2<const L: usize>(panel: &Panel<L>, w: &[&[f32]; 8], acc: &mut [[f32; L]; 16]) {
+    let [mut a0, mut b0, mut a1, mut b1, mut a2, mut b2, mut a3, mut b3, mut a4, mut b4, mut a5, mut b5, mut a6, mut b6, mut a7, mut b7] =
+        *acc;
+    let [r0, r1, r2, r3, r4, r5, r6, r7] = *w;
+    let steps = panel.iter().zip(r0).zip(r1).zip(r2).zip(r3).zip(r4).zip(r5).zip(r6).zip(r7);
+    for (((((((([xa, xb], &w0), &w1), &w2), &w3), &w4), &w5), &w6), &w7) in steps {
+        madd(&mut a0, xa, w0, FUSE);
+        madd(&mut b0, xb, w0, FUSE);
+        madd(&mut a1, xa, w1, FUSE);
+        madd(&mut b1, xb, w1, FUSE);
+        madd(&mut a2, xa, w2, FUSE);
+        madd(&mut b2, xb, w2, FUSE);
+        madd(&mut a3, xa, w3, FUSE);
+        madd(&mut b3, xb, w3, FUSE);
+        madd(&mut a4, xa, w4, FUSE);
+        madd(&mut b4, xb, w4, FUSE);
+        madd(&mut a5, xa, w5, FUSE);
+        madd(&mut b5, xb, w5, FUSE);
+        madd(&mut a6, xa, w6, FUSE);
+        madd(&mut b6, xb, w6, FUSE);
+        madd(&mut a7, xa, w7, FUSE);
+        madd(&mut b7, xb, w7, FUSE);
+    }
+    *acc = [a0, b0, a1, b1, a2, b2, a3, b3, a4, b4, a5, b5, a6, b6, a7, b7];
 }
 
 /// Whether this build fuses the 1×1 steps ([`fuses`]).
 const FUSE: bool = fuses(1, 1);
 
-/// Channels per group of a tile of `n` cells, and vectors per channel.
+/// Channels per group of a tile of `n` cells, and vectors per channel: a two-vector tile takes 4
+/// channels of 8-lane vectors (8 accumulators of the 16 AVX2 registers) or 8 of 16-lane ones (16
+/// of AVX-512's 32); a one-vector tile takes 8.
 #[inline(always)]
-fn group_shape(n: usize) -> (usize, usize) {
-    if n == NR {
-        (4, 2)
+fn group_shape<const L: usize>(n: usize) -> (usize, usize) {
+    if n == 2 * L {
+        (if L >= 16 { 8 } else { 4 }, 2)
     } else {
         (8, 1)
     }
 }
 
 /// A group's start: the bias (after the old value when accumulating) on the first chunk, the
-/// output's partial sums after it. `acc` holds the group's channels one after the other, each
-/// as many lanes as the tile's vectors ([`group_shape`]); lanes of missing channels are zeroed.
+/// output's partial sums after it, into the accumulators' `lanes` ([`Group`]); lanes of
+/// missing channels are zeroed.
 #[inline(always)]
 fn start<T: Elem, D: Dst>(
     chunk: &Chunk<'_>,
     tile: &Tile,
-    r0: usize,
-    acc: &mut [[V; 2]; 4],
+    group: &Group,
+    lanes: &mut [f32],
     accumulate: bool,
     layer: &Packed<'_, T>,
     dst: &mut D,
 ) {
-    let (mr, nv) = group_shape(tile.n);
-    let lanes = acc.as_flattened_mut().as_flattened_mut();
+    let Group { r0, channels: mr, lanes: per } = *group;
     for r in 0..mr {
         let c = tile.co0 + r0 + r;
-        let own = lanes.get_mut(r * nv * 8..(r + 1) * nv * 8).unwrap_or_default();
+        let own = lanes.get_mut(r * per..(r + 1) * per).unwrap_or_default();
         if r0 + r >= tile.nco {
             own.fill(0.0);
             continue;
         }
         let b = layer.bias.get(c).copied().unwrap_or(0.0);
-        let old = if chunk.first && !accumulate { None } else { dst.cells(c, tile.at, tile.n) };
-        for (j, v) in own.iter_mut().enumerate() {
-            let o = old.as_deref().and_then(|o| o.get(j)).copied().unwrap_or(0.0);
-            *v = if !chunk.first {
-                o
-            } else if accumulate {
-                o + b
+        // Whole-slice loops (they vectorise). Lanes past the cells the output has are never
+        // stored: whatever they hold.
+        own.fill(if chunk.first { b } else { 0.0 });
+        if chunk.first && !accumulate {
+            continue;
+        }
+        if let Some(old) = dst.cells(c, tile.at, tile.n) {
+            if chunk.first {
+                for (v, &o) in own.iter_mut().zip(old.iter()) {
+                    *v = o + b;
+                }
             } else {
-                b
-            };
+                for (v, &o) in own.iter_mut().zip(old.iter()) {
+                    *v = o;
+                }
+            }
         }
     }
 }
 
 /// A group's sums into the output (ReLU after the last chunk).
 #[inline(always)]
-fn store<D: Dst>(chunk: &Chunk<'_>, tile: &Tile, r0: usize, acc: &[[V; 2]; 4], relu: bool, dst: &mut D) {
-    let (mr, nv) = group_shape(tile.n);
-    let lanes = acc.as_flattened().as_flattened();
+fn store<D: Dst>(chunk: &Chunk<'_>, tile: &Tile, group: &Group, lanes: &[f32], relu: bool, dst: &mut D) {
+    let Group { r0, channels: mr, lanes: per } = *group;
     for r in 0..mr.min(tile.nco.saturating_sub(r0)) {
-        let own = lanes.get(r * nv * 8..(r + 1) * nv * 8).unwrap_or_default();
+        let own = lanes.get(r * per..(r + 1) * per).unwrap_or_default();
         let c = tile.co0 + r0 + r;
         // After the last chunk a cell the mask marks inactive gets the background, as a whole
         // inactive tile does: each cell's value is then the same whichever tile it falls in (a
@@ -319,4 +376,87 @@ struct Tile {
     n: usize,
     co0: usize,
     nco: usize,
+}
+
+/// A group of a tile's block: channels `r0 .. r0 + channels` of it, `lanes` accumulator lanes a
+/// channel (its vectors side by side), the channels one after the other.
+struct Group {
+    r0: usize,
+    channels: usize,
+    lanes: usize,
+}
+
+/// The 1×1 kernel at `L` lanes as a [`ConvKernel`](crate::nn::conv::ConvKernel) for the shared
+/// suite: the build's own width also runs in `conv_fast.rs`'s suites, this runs 8 and 16 in every
+/// build (16 lanes as two 8-lane steps where the build has no AVX-512).
+#[cfg(test)]
+struct Pointwise<const L: usize>;
+
+#[cfg(test)]
+impl<const L: usize> crate::nn::conv::ConvKernel<f32> for Pointwise<L> {
+    const NAME: &'static str = "pointwise";
+    fn supports(s: crate::nn::conv::ConvShape) -> bool {
+        s.k == 1 && matches!(s.stride, 1 | 2)
+    }
+    fn exact(s: crate::nn::conv::ConvShape) -> bool {
+        !fuses(1, s.stride)
+    }
+    fn skips(_: crate::nn::conv::ConvShape) -> bool {
+        true
+    }
+    fn conv<T: Elem>(c: Call<'_>, layer: &Packed<'_, T>, out: &mut [f32]) -> bool {
+        let mut dst = crate::nn::fast_step::Flat { out, plane: c.s.out_cells() };
+        match (c.s.k, c.s.stride) {
+            (1, 1) => rows_at::<T, _, 1, L>(c, layer, &mut dst, 0..usize::MAX),
+            (1, 2) => rows_at::<T, _, 2, L>(c, layer, &mut dst, 0..usize::MAX),
+            _ => return false,
+        }
+        true
+    }
+}
+
+#[cfg(test)]
+crate::nn::conv::conv_kernel_tests!(pointwise_8_lanes, Pointwise<8>, f32, f32);
+#[cfg(test)]
+crate::nn::conv::conv_kernel_tests!(pointwise_16_lanes, Pointwise<16>, f32, f32);
+#[cfg(test)]
+crate::nn::conv::conv_kernel_tests!(pointwise_16_lanes_f16, Pointwise<16>, f32, half::f16);
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use super::*;
+    use crate::nn::conv::suite::{uniform, Case, SHAPES};
+    use crate::nn::conv::{ConvKernel, Skip};
+    use std::vec::Vec;
+
+    /// The vector width changes no bit: 8 and 16 lanes give the same outputs on every 1×1 shape
+    /// of the suite, in every mode, with and without a mask.
+    #[test]
+    fn both_widths_give_the_same_bits() {
+        let mut rnd = uniform(17);
+        let mut ran = 0;
+        for shape in SHAPES.iter().filter(|s| s.4 == 1 && s.5 <= 2) {
+            let case = Case::<f32, f32>::new(shape, &mut rnd);
+            let (s, layer) = (case.s, case.layer());
+            let mask: Vec<u8> = (0..s.out_cells()).map(|i| u8::from(i % 5 != 1)).collect();
+            let bg: Vec<f32> = (0..case.c_out).map(|_| rnd()).collect();
+            for (accumulate, relu) in [(false, false), (true, true)] {
+                for skip in [None, Some(Skip { mask: &mask, bg: &bg })] {
+                    let old: Vec<f32> = (0..case.out_len()).map(|_| rnd()).collect();
+                    let (mut a, mut b) = (old.clone(), old);
+                    let c = Call { skip, ..Call::dense(&case.x, s, accumulate, relu) };
+                    assert!(Pointwise::<8>::conv(c, &layer, &mut a) && Pointwise::<16>::conv(c, &layer, &mut b));
+                    let same = a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits());
+                    assert!(
+                        same,
+                        "{shape:?}: 8 and 16 lanes differ (accumulate {accumulate}, mask {})",
+                        skip.is_some()
+                    );
+                }
+            }
+            ran += 1;
+        }
+        assert!(ran >= 8, "only {ran} 1×1 shapes");
+    }
 }

@@ -65,6 +65,31 @@ pub(crate) fn madd(a: &mut V, w: &V, x: f32, fused: bool) {
     }
 }
 
+/// Lanes of the 1×1 kernel's vectors in this build ([`madd_lanes`]): one AVX-512 register (16)
+/// where the build targets `avx512f` (e.g. `-C target-cpu=native` on a server x86, `x86-64-v4`),
+/// else 8. LLVM keeps 8-lane arrays at 256 bits on these CPUs (their preferred width), so the
+/// 512-bit FMA is only reached through the intrinsic. A lane's sum is the same at either width.
+pub const LANES: usize = if cfg!(all(target_arch = "x86_64", target_feature = "avx512f")) { 16 } else { 8 };
+
+/// [`madd`] over `L` lanes (a multiple of 8): one 512-bit fused multiply-add for 16 lanes where
+/// the build has `avx512f` (which implies `fma`), else 8-lane steps. The same value in every
+/// lane at every width.
+#[inline(always)]
+pub fn madd_lanes<const L: usize>(a: &mut [f32; L], w: &[f32; L], x: f32, fused: bool) {
+    const { assert!(L.is_multiple_of(8)) };
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+    if fused {
+        if let (Ok(a), Ok(w)) = (<&mut [f32; 16]>::try_from(&mut a[..]), <&[f32; 16]>::try_from(&w[..])) {
+            use safe_arch::{fused_mul_add_m512, m512, set_splat_m512};
+            *a = fused_mul_add_m512(m512::from_array(*w), set_splat_m512(x), m512::from_array(*a)).to_array();
+            return;
+        }
+    }
+    for (a, w) in a.as_chunks_mut::<8>().0.iter_mut().zip(w.as_chunks::<8>().0) {
+        madd(a, w, x, fused);
+    }
+}
+
 /// Whether this build's fast kernel fuses its multiply-adds (x86-64 with the `fma` target
 /// feature, e.g. `-C target-cpu=native` or `x86-64-v3`).
 pub const FUSED: bool = cfg!(all(target_arch = "x86_64", target_feature = "fma"));
@@ -110,5 +135,27 @@ mod tests {
         assert_eq!(fuses(3, 1), FUSED);
         assert_eq!(fuses(1, 2), FUSED);
         assert!(!fuses(3, 3) && !fuses(5, 1));
+    }
+
+    /// The 8- and 16-lane steps are the lane step in every lane, fused or not.
+    #[test]
+    fn every_width_is_the_lane_step() {
+        fn check<const L: usize>(fused: bool) {
+            let e = f32::EPSILON;
+            let a0: [f32; L] = core::array::from_fn(|i| i as f32 * 0.1 - 0.7);
+            let w: [f32; L] = core::array::from_fn(|i| 1.0 + e * i as f32);
+            let x = 1.0 - e;
+            let mut a = a0;
+            madd_lanes(&mut a, &w, x, fused);
+            for ((&got, &old), &wv) in a.iter().zip(&a0).zip(&w) {
+                let want = if fused { fused_madd(old, wv, x) } else { old + wv * x };
+                assert_eq!(got.to_bits(), want.to_bits());
+            }
+        }
+        for fused in [false, FUSED] {
+            check::<8>(fused);
+            check::<16>(fused);
+            check::<32>(fused);
+        }
     }
 }
