@@ -37,8 +37,8 @@ use crate::num::Elem;
 pub const CO: usize = 16;
 /// Input channels a packed tile holds (`CH · 2L · 4` bytes on the stack: 8 KiB, 16 with
 /// AVX-512), and whose f16 weights are widened at a time (8 KiB). 128 rather than 64: a
-/// chunk's start and store of the partial sums cost as much as a short chunk's sums (1.0–1.5×
-/// faster at 8 lanes, `docs/benchmarks.md`); 16 and 32 were slower.
+/// chunk's start and store of the partial sums cost as much as a short chunk's sums (1.0–1.6×
+/// faster at 8 lanes with the vectorised start, `docs/benchmarks.md`); 16 and 32 were slower.
 pub const CH: usize = 128;
 /// Output cells a band of rows holds at least (its inputs and partial sums stay in cache while
 /// the chunks of input channels pass).
@@ -149,7 +149,7 @@ pub fn rows_at<T: Elem, D: Dst, const S: usize, const L: usize>(
 
 /// The tile's inputs of its `nci` input channels (planes of `plane` cells from `x` on) into
 /// `panel`: `n` cells at stride `S`, zeros after them. A whole tile is a plain copy at stride 1
-/// and every other value of `4L − 1` at stride 2.
+/// and the first of each of `2L` pairs of values at stride 2.
 #[inline(always)]
 fn pack<const S: usize, const L: usize>(panel: &mut Panel<L>, x: &[f32], plane: usize, nci: usize, n: usize) {
     for (p, row) in panel.iter_mut().zip(x.chunks(plane)).take(nci) {
@@ -200,7 +200,8 @@ fn tile<T: Elem, D: Dst, const L: usize>(
         let done = match (mr, nv) {
             (4, 2) => acc.first_chunk_mut::<8>().zip(w.first_chunk::<4>()).map(|(a, w)| sums4x2(panel, w, a)),
             (8, 1) => acc.first_chunk_mut::<8>().zip(w.first_chunk::<8>()).map(|(a, w)| sums8x1(panel, w, a)),
-            _ => w.first_chunk::<8>().map(|w| sums8x2(panel, w, &mut acc)),
+            (8, 2) => w.first_chunk::<8>().map(|w| sums8x2(panel, w, &mut acc)),
+            _ => None,
         };
         debug_assert!(done.is_some(), "1×1 group at {r0} of a {}-cell tile", tile.n);
         store(chunk, tile, &group, acc.as_flattened(), relu, dst);
