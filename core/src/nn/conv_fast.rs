@@ -1,33 +1,38 @@
 //! The fast convolution (`k` = 1 or 3, stride 1 or 2) over f32 maps. Its 3×3 convs are tiled
 //! here; its 1×1 convs, a matrix product with other needs, in `conv_pointwise.rs` (both behind
-//! [`Fast`], with the same output targets [`Dst`]). A 3×3 tile is `CO` = 16 output
-//! channels × `XC` = 4 output columns of one row: eight accumulators of 8 channels, held in
-//! SIMD registers for the whole sum over input channels and taps. One step is one tap of one
-//! input channel: the tile's 16 weights (two vector loads from the staged weights), each of the
-//! 4 inputs broadcast once (and shared by the taps of a row), 8 multiply-adds of 8 lanes (AVX2
-//! under `-C target-cpu=native` / `x86-64-v3`: fixed-size arrays the compiler vectorises; with
-//! FMA in the target the steps are fused multiply-adds, [`FUSED`]). Six
-//! columns (twelve accumulators) spilled to the stack and ran slower. Stride 2 costs what stride 1 does:
-//! inputs are broadcast, never shuffled. Interior tiles read the input rows in place; edge tiles
-//! copy a zero-padded window. Per output element the sum runs bias, then input channels, rows,
-//! columns, as the reference kernel: the same bits where the steps are not fused, else the same
-//! to rounding (the shared kernel suite tests both). A call may compute a band of output rows
-//! only ([`Fast::rows`], into a [`Band`]): that is how two threads share a block of channels,
-//! each element still computed by the same code in the same order.
+//! [`Fast`], with the same output targets [`Dst`]). A 3×3 tile is two vectors of `L` output
+//! channels × `XC` = 4 output columns of one row: eight accumulators of `L` lanes, held in
+//! SIMD registers for the whole sum over input channels and taps. `L` is the build's
+//! [`LANES`]: 16 (one AVX-512 register; tiles of [`CO`] = 32 channels) where the build targets
+//! `avx512f`, else 8 (16 channels; AVX2 under `x86-64-v3`: fixed-size arrays the compiler
+//! vectorises); a layer's last channels short of a 32-channel tile take 8-lane tiles, so a
+//! 48-channel conv computes no lanes of zero weights. One step is one tap of one input channel:
+//! the tile's 2L weights (two vector loads from the staged weights), each of the 4 inputs
+//! broadcast once (and shared by the taps of a row), 8 multiply-adds of `L` lanes ([`madd`];
+//! with FMA in the target fused, [`FUSED`]). Six columns (twelve accumulators) spilled to the
+//! stack and ran slower. Stride 2 costs what stride 1 does: inputs are broadcast, never
+//! shuffled. Interior tiles read the input rows in place; edge tiles copy a zero-padded window.
+//! Per output element the sum runs bias, then input channels, rows, columns, as the reference
+//! kernel: the same bits where the steps are not fused, else the same to rounding (the shared
+//! kernel suite tests both), and the same bits at either width. A call may compute a band of
+//! output rows only ([`Fast::rows`], into a [`Band`]): that is how two threads share a block of
+//! channels, each element still computed by the same code in the same order.
 
 use core::ops::Range;
 
 use crate::model::weights::Packed;
 use crate::nn::conv::{out_size, Call, ConvKernel, ConvShape};
 use crate::nn::conv_pointwise;
-use crate::nn::fast_step::{fuses, handles, madd, Dst, Flat};
+use crate::nn::fast_step::{fuses, handles, madd_lanes as madd, Dst, Flat, LANES};
 use crate::num::Elem;
 
-/// Output channels per tile (two 8-wide vectors).
-pub const CO: usize = 16;
+/// Output channels per tile at this build's width (two vectors of [`LANES`]): the block that
+/// two threads split a layer's channels at (`dispatch.rs`).
+pub const CO: usize = 2 * LANES;
 /// Output columns per tile.
 pub const XC: usize = 4;
-/// Input channels whose weights are staged at a time (on the stack: `CH · 9 · CO · 4` = 36 KiB; 32 ran slower in `benches/conv.rs`).
+/// Input channels whose weights are staged at a time at 8 lanes (on the stack: `CH · 9 · 16 ·
+/// 4` = 36 KiB; 32 ran slower in `benches/conv.rs`); half as many at 16 lanes, the same bytes.
 pub const CH: usize = 64;
 
 /// The fast kernel: 1×1 and 3×3 convs at stride 1 or 2 over f32 maps (f32 or f16 weights).
@@ -58,8 +63,8 @@ impl Fast {
     /// `false` (nothing written) for a shape it does not support.
     pub fn rows<T: Elem, D: Dst>(c: Call<'_>, layer: &Packed<'_, T>, dst: &mut D, rows: Range<usize>) -> bool {
         match (c.s.k, c.s.stride) {
-            (3, 1) => run::<T, D, 3, 9, 1, { XC + 2 }>(c, layer, dst, rows),
-            (3, 2) => run::<T, D, 3, 9, 2, { 2 * XC + 1 }>(c, layer, dst, rows),
+            (3, 1) => three::<T, D, 1, { XC + 2 }>(c, layer, dst, rows),
+            (3, 2) => three::<T, D, 2, { 2 * XC + 1 }>(c, layer, dst, rows),
             (1, 1) => conv_pointwise::rows::<T, D, 1>(c, layer, dst, rows),
             (1, 2) => conv_pointwise::rows::<T, D, 2>(c, layer, dst, rows),
             _ => return false,
@@ -71,41 +76,67 @@ impl Fast {
 /// Zeros for rows and columns outside the map.
 static ZERO: [f32; 2 * XC + 1] = [0.0; 2 * XC + 1];
 
-/// `K`×`K` taps (`KK` = K²) at stride `S`; `WIN` = (XC − 1)·S + K input columns per tile row.
-/// Blocks of `CO` output channels, the last one possibly partial (`c_out mod CO` channels,
-/// the rest of its lanes computed on zero weights and dropped). Tiles `skip` leaves out get its
+/// A 3×3 conv at stride `S` (`WIN` input columns per tile row): the whole tiles of [`CO`]
+/// channels at this build's width, the channels left over (fewer than `CO`) at 8 lanes.
+fn three<T: Elem, D: Dst, const S: usize, const WIN: usize>(
+    c: Call<'_>,
+    layer: &Packed<'_, T>,
+    dst: &mut D,
+    rows: Range<usize>,
+) {
+    let wide = if LANES > 8 { layer.c_out - layer.c_out % CO } else { 0 };
+    if wide > 0 {
+        run::<T, D, 3, 9, S, WIN, LANES, { CH * 8 / LANES }>(c, layer, dst, rows.clone(), 0..wide);
+    }
+    run::<T, D, 3, 9, S, WIN, 8, CH>(c, layer, dst, rows, wide..layer.c_out);
+}
+
+/// `K`×`K` taps (`KK` = K²) at stride `S`; `WIN` = (XC − 1)·S + K input columns per tile row;
+/// `L` lanes a vector. Output channels `cos` in blocks of 2L, the last one possibly partial
+/// (its missing lanes computed on zero weights and dropped). Tiles `skip` leaves out get its
 /// background.
 ///
-/// Per block, the input channels go in chunks of [`CH`]: their weights are first staged as
-/// f32 `[ci][tap][co]` (the block's 16 weights of one tap side by side), then every tile sums
+/// Per block, the input channels go in chunks of `C`: their weights are first staged as
+/// f32 `[ci][tap][co]` (the block's 2L weights of one tap side by side), then every tile sums
 /// over the chunk. Between chunks a tile's partial sums wait in `out` (exact f32 values), so
 /// each element still sums bias, then input channels, rows, columns in order.
 ///
 /// Never inlined, as the 1×1 kernel: the staged weights (36 KiB) get a frame of their own, not
 /// one beside the 1×1's panel in [`Fast::rows`] (every preset runs on a 64 KiB stack).
 #[inline(never)]
-fn run<T: Elem, D: Dst, const K: usize, const KK: usize, const S: usize, const WIN: usize>(
+fn run<
+    T: Elem,
+    D: Dst,
+    const K: usize,
+    const KK: usize,
+    const S: usize,
+    const WIN: usize,
+    const L: usize,
+    const C: usize,
+>(
     c: Call<'_>,
     layer: &Packed<'_, T>,
     dst: &mut D,
     rows: Range<usize>,
+    cos: Range<usize>,
 ) {
     let Call { x, s, accumulate, relu, skip } = c;
     let ConvShape { h, w, .. } = s;
-    let (c_in, c_out) = (layer.c_in, layer.c_out);
+    let c_in = layer.c_in;
+    let co_end = cos.end.min(layer.c_out);
     let p = K / 2;
     let (oh, ow) = (out_size(h, K, S), out_size(w, K, S));
     let per_out = c_in * KK;
     let fused = const { fuses(K, S) };
     let Some(zero) = ZERO.get(..WIN).and_then(|z| <&[f32; WIN]>::try_from(z).ok()) else { return };
-    let mut staged = [[[[0.0f32; 8]; 2]; KK]; CH];
-    for co0 in (0..c_out).step_by(CO) {
+    let mut staged = [[[[0.0f32; L]; 2]; KK]; C];
+    for co0 in (cos.start.min(co_end)..co_end).step_by(2 * L) {
         // The last block may be partial: its missing channels get zero weights and are not stored.
-        let nco = CO.min(c_out - co0);
-        for ci0 in (0..c_in).step_by(CH) {
-            let nci = CH.min(c_in - ci0);
+        let nco = (2 * L).min(co_end - co0);
+        for ci0 in (0..c_in).step_by(C) {
+            let nci = C.min(c_in - ci0);
             for (ci, taps) in staged.iter_mut().enumerate().take(nci) {
-                for (c, (half, lane)) in (0..CO).map(|c| (c / 8, c % 8)).enumerate() {
+                for (c, (half, lane)) in (0..2 * L).map(|c| (c / L, c % L)).enumerate() {
                     let at = (co0 + c) * per_out + (ci0 + ci) * KK;
                     let row = if c < nco { layer.w.get(at..at + KK).unwrap_or(&[]) } else { &[] };
                     for (t, d) in taps.iter_mut().enumerate() {
@@ -117,7 +148,7 @@ fn run<T: Elem, D: Dst, const K: usize, const KK: usize, const S: usize, const W
             }
             let (first, last) = (ci0 == 0, ci0 + nci >= c_in);
             // The block's biases as two registers (a fresh tile starts from them).
-            let mut bias = [[0.0f32; 8]; 2];
+            let mut bias = [[0.0f32; L]; 2];
             for (c, d) in bias.iter_mut().flatten().enumerate().take(nco) {
                 *d = layer.bias.get(co0 + c).copied().unwrap_or(0.0);
             }
@@ -137,10 +168,10 @@ fn run<T: Elem, D: Dst, const K: usize, const KK: usize, const S: usize, const W
                             continue;
                         }
                     }
-                    // acc[j][v][l]: column j, channel co0 + 8v + l.
+                    // acc[j][v][l]: column j, channel co0 + L·v + l.
                     let mut acc = [bias; XC];
                     for (c, (half, lane)) in
-                        (0..if first && !accumulate { 0 } else { nco }).map(|c| (c / 8, c % 8)).enumerate()
+                        (0..if first && !accumulate { 0 } else { nco }).map(|c| (c / L, c % L)).enumerate()
                     {
                         let b = layer.bias.get(co0 + c).copied().unwrap_or(0.0);
                         let old = dst.cells(co0 + c, at, nx).map_or(&[][..], |v| &*v);
@@ -204,7 +235,7 @@ fn run<T: Elem, D: Dst, const K: usize, const KK: usize, const S: usize, const W
                         }
                     }
                     let acc = [[a0, b0], [a1, b1], [a2, b2], [a3, b3]];
-                    for (c, (half, lane)) in (0..nco).map(|c| (c / 8, c % 8)).enumerate() {
+                    for (c, (half, lane)) in (0..nco).map(|c| (c / L, c % L)).enumerate() {
                         let mut o = dst.cells(co0 + c, at, nx);
                         if let Some(o) = o.as_deref_mut().and_then(|o| o.first_chunk_mut::<XC>()) {
                             // A whole tile: one 4-wide store.
@@ -230,3 +261,82 @@ fn run<T: Elem, D: Dst, const K: usize, const KK: usize, const S: usize, const W
 crate::nn::conv::conv_kernel_tests!(fast_f32_weights, Fast, f32, f32);
 #[cfg(test)]
 crate::nn::conv::conv_kernel_tests!(fast_f16_weights, Fast, f32, half::f16);
+
+/// The 3×3 tiles at `L` lanes (`C` input channels staged) over all output channels, as a
+/// [`ConvKernel`] for the shared suite: [`Fast`]'s suites run the build's split (whole 2L-channel
+/// tiles, then 8 lanes), this runs each width alone in every build (16 lanes as two 8-lane
+/// steps where the build has no AVX-512), partial 32-channel tiles included.
+#[cfg(test)]
+struct Three<const L: usize, const C: usize>;
+
+#[cfg(test)]
+impl<const L: usize, const C: usize> ConvKernel<f32> for Three<L, C> {
+    const NAME: &'static str = "three";
+    fn supports(s: ConvShape) -> bool {
+        s.k == 3 && matches!(s.stride, 1 | 2)
+    }
+    fn exact(s: ConvShape) -> bool {
+        !fuses(3, s.stride)
+    }
+    fn skips(_: ConvShape) -> bool {
+        true
+    }
+    fn conv<T: Elem>(c: Call<'_>, layer: &Packed<'_, T>, out: &mut [f32]) -> bool {
+        let mut dst = Flat { out, plane: c.s.out_cells() };
+        let all = 0..layer.c_out;
+        match (c.s.k, c.s.stride) {
+            (3, 1) => run::<T, _, 3, 9, 1, { XC + 2 }, L, C>(c, layer, &mut dst, 0..usize::MAX, all),
+            (3, 2) => run::<T, _, 3, 9, 2, { 2 * XC + 1 }, L, C>(c, layer, &mut dst, 0..usize::MAX, all),
+            _ => return false,
+        }
+        true
+    }
+}
+
+#[cfg(test)]
+crate::nn::conv::conv_kernel_tests!(three_8_lanes, Three<8, CH>, f32, f32);
+#[cfg(test)]
+crate::nn::conv::conv_kernel_tests!(three_16_lanes, Three<16, { CH / 2 }>, f32, f32);
+#[cfg(test)]
+crate::nn::conv::conv_kernel_tests!(three_16_lanes_f16, Three<16, { CH / 2 }>, f32, half::f16);
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use super::*;
+    use crate::nn::conv::suite::{uniform, Case, SHAPES};
+    use crate::nn::conv::Skip;
+    use std::vec::Vec;
+
+    /// The vector width changes no bit: 8 lanes, 16 lanes and the build's split give the same
+    /// outputs on every 3×3 shape of the suite, in every mode, with and without a mask.
+    #[test]
+    fn every_width_gives_the_same_bits() {
+        let mut rnd = uniform(23);
+        let mut ran = 0;
+        for shape in SHAPES.iter().filter(|s| s.4 == 3 && s.5 <= 2) {
+            let case = Case::<f32, f32>::new(shape, &mut rnd);
+            let (s, layer) = (case.s, case.layer());
+            let mask: Vec<u8> = (0..s.out_cells()).map(|i| u8::from(i % 5 != 1)).collect();
+            let bg: Vec<f32> = (0..case.c_out).map(|_| rnd()).collect();
+            for (accumulate, relu) in [(false, false), (true, true)] {
+                for skip in [None, Some(Skip { mask: &mask, bg: &bg })] {
+                    let old: Vec<f32> = (0..case.out_len()).map(|_| rnd()).collect();
+                    let (mut a, mut b, mut f) = (old.clone(), old.clone(), old);
+                    let c = Call { skip, ..Call::dense(&case.x, s, accumulate, relu) };
+                    assert!(Three::<8, CH>::conv(c, &layer, &mut a));
+                    assert!(Three::<16, { CH / 2 }>::conv(c, &layer, &mut b));
+                    assert!(Fast::conv(c, &layer, &mut f));
+                    let same = |x: &[f32]| a.iter().zip(x).all(|(p, q)| p.to_bits() == q.to_bits());
+                    assert!(
+                        same(&b) && same(&f),
+                        "{shape:?}: widths differ (accumulate {accumulate}, mask {})",
+                        skip.is_some()
+                    );
+                }
+            }
+            ran += 1;
+        }
+        assert!(ran >= 15, "only {ran} 3×3 shapes");
+    }
+}

@@ -65,7 +65,7 @@ pub(crate) fn madd(a: &mut V, w: &V, x: f32, fused: bool) {
     }
 }
 
-/// Lanes of the 1×1 kernel's vectors in this build ([`madd_lanes`]): one AVX-512 register (16)
+/// Lanes of the fast kernels' vectors in this build (1×1 and 3×3, [`madd_lanes`]): one AVX-512 register (16)
 /// where the build targets `avx512f` (e.g. `-C target-cpu=native` on a server x86, `x86-64-v4`),
 /// else 8. LLVM keeps 8-lane arrays at 256 bits on these CPUs (their preferred width), so the
 /// 512-bit FMA is only reached through the intrinsic. A lane's sum is the same at either width.
