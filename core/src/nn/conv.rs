@@ -432,6 +432,42 @@ pub(crate) mod suite {
         }
     }
 
+    /// Two kernels that compute the same sums in the same order (e.g. one kernel at two vector
+    /// widths) give the same bits on every shape of the suite both take (f32 maps and weights),
+    /// overwriting and accumulating with ReLU, with and without a mask; returns how many shapes
+    /// ran.
+    pub(crate) fn same_bits<A: ConvKernel<f32>, B: ConvKernel<f32>>(seed: u32) -> usize {
+        let mut rnd = uniform(seed);
+        let mut ran = 0;
+        for shape in SHAPES {
+            let case = Case::<f32, f32>::new(shape, &mut rnd);
+            let (s, layer) = (case.s, case.layer());
+            if !(A::supports(s) && B::supports(s)) {
+                continue;
+            }
+            let mask: Vec<u8> = (0..s.out_cells()).map(|i| u8::from(i % 5 != 1)).collect();
+            let bg: Vec<f32> = (0..case.c_out).map(|_| rnd()).collect();
+            for (accumulate, relu) in [(false, false), (true, true)] {
+                for skip in [None, Some(Skip { mask: &mask, bg: &bg })] {
+                    let old: Vec<f32> = (0..case.out_len()).map(|_| rnd()).collect();
+                    let (mut a, mut b) = (old.clone(), old);
+                    let c = Call { skip, ..Call::dense(&case.x, s, accumulate, relu) };
+                    assert!(A::conv(c, &layer, &mut a) && B::conv(c, &layer, &mut b));
+                    let same = a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits());
+                    assert!(
+                        same,
+                        "{shape:?}: {} and {} differ (accumulate {accumulate}, mask {})",
+                        A::NAME,
+                        B::NAME,
+                        skip.is_some()
+                    );
+                }
+            }
+            ran += 1;
+        }
+        ran
+    }
+
     /// Inputs, weights, biases, outputs and masks shorter than the shape says: no panic.
     pub(crate) fn short_buffers_never_panic<K: ConvKernel<I>, I: Elem, T: Elem>() {
         let mut rnd = uniform(13);

@@ -302,41 +302,15 @@ crate::nn::conv::conv_kernel_tests!(three_16_lanes_f16, Three<16, { CH / 2 }>, f
 
 #[cfg(test)]
 mod tests {
-    extern crate std;
     use super::*;
-    use crate::nn::conv::suite::{uniform, Case, SHAPES};
-    use crate::nn::conv::Skip;
-    use std::vec::Vec;
+    use crate::nn::conv::suite::same_bits;
 
     /// The vector width changes no bit: 8 lanes, 16 lanes and the build's split give the same
     /// outputs on every 3×3 shape of the suite, in every mode, with and without a mask.
     #[test]
     fn every_width_gives_the_same_bits() {
-        let mut rnd = uniform(23);
-        let mut ran = 0;
-        for shape in SHAPES.iter().filter(|s| s.4 == 3 && s.5 <= 2) {
-            let case = Case::<f32, f32>::new(shape, &mut rnd);
-            let (s, layer) = (case.s, case.layer());
-            let mask: Vec<u8> = (0..s.out_cells()).map(|i| u8::from(i % 5 != 1)).collect();
-            let bg: Vec<f32> = (0..case.c_out).map(|_| rnd()).collect();
-            for (accumulate, relu) in [(false, false), (true, true)] {
-                for skip in [None, Some(Skip { mask: &mask, bg: &bg })] {
-                    let old: Vec<f32> = (0..case.out_len()).map(|_| rnd()).collect();
-                    let (mut a, mut b, mut f) = (old.clone(), old.clone(), old);
-                    let c = Call { skip, ..Call::dense(&case.x, s, accumulate, relu) };
-                    assert!(Three::<8, CH>::conv(c, &layer, &mut a));
-                    assert!(Three::<16, { CH / 2 }>::conv(c, &layer, &mut b));
-                    assert!(Fast::conv(c, &layer, &mut f));
-                    let same = |x: &[f32]| a.iter().zip(x).all(|(p, q)| p.to_bits() == q.to_bits());
-                    assert!(
-                        same(&b) && same(&f),
-                        "{shape:?}: widths differ (accumulate {accumulate}, mask {})",
-                        skip.is_some()
-                    );
-                }
-            }
-            ran += 1;
-        }
+        let ran = same_bits::<Three<8, CH>, Three<16, { CH / 2 }>>(23);
         assert!(ran >= 15, "only {ran} 3×3 shapes");
+        assert_eq!(same_bits::<Three<8, CH>, Fast>(29), ran);
     }
 }

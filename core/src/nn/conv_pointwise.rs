@@ -425,39 +425,14 @@ crate::nn::conv::conv_kernel_tests!(pointwise_16_lanes_f16, Pointwise<16>, f32, 
 
 #[cfg(test)]
 mod tests {
-    extern crate std;
     use super::*;
-    use crate::nn::conv::suite::{uniform, Case, SHAPES};
-    use crate::nn::conv::{ConvKernel, Skip};
-    use std::vec::Vec;
+    use crate::nn::conv::suite::same_bits;
 
     /// The vector width changes no bit: 8 and 16 lanes give the same outputs on every 1×1 shape
     /// of the suite, in every mode, with and without a mask.
     #[test]
     fn both_widths_give_the_same_bits() {
-        let mut rnd = uniform(17);
-        let mut ran = 0;
-        for shape in SHAPES.iter().filter(|s| s.4 == 1 && s.5 <= 2) {
-            let case = Case::<f32, f32>::new(shape, &mut rnd);
-            let (s, layer) = (case.s, case.layer());
-            let mask: Vec<u8> = (0..s.out_cells()).map(|i| u8::from(i % 5 != 1)).collect();
-            let bg: Vec<f32> = (0..case.c_out).map(|_| rnd()).collect();
-            for (accumulate, relu) in [(false, false), (true, true)] {
-                for skip in [None, Some(Skip { mask: &mask, bg: &bg })] {
-                    let old: Vec<f32> = (0..case.out_len()).map(|_| rnd()).collect();
-                    let (mut a, mut b) = (old.clone(), old);
-                    let c = Call { skip, ..Call::dense(&case.x, s, accumulate, relu) };
-                    assert!(Pointwise::<8>::conv(c, &layer, &mut a) && Pointwise::<16>::conv(c, &layer, &mut b));
-                    let same = a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits());
-                    assert!(
-                        same,
-                        "{shape:?}: 8 and 16 lanes differ (accumulate {accumulate}, mask {})",
-                        skip.is_some()
-                    );
-                }
-            }
-            ran += 1;
-        }
+        let ran = same_bits::<Pointwise<8>, Pointwise<16>>(17);
         assert!(ran >= 8, "only {ran} 1×1 shapes");
     }
 }
