@@ -63,8 +63,8 @@ impl Fast {
     /// `false` (nothing written) for a shape it does not support.
     pub fn rows<T: Elem, D: Dst>(c: Call<'_>, layer: &Packed<'_, T>, dst: &mut D, rows: Range<usize>) -> bool {
         match (c.s.k, c.s.stride) {
-            (3, 1) => three::<T, D, 1, { XC + 2 }>(c, layer, dst, rows),
-            (3, 2) => three::<T, D, 2, { 2 * XC + 1 }>(c, layer, dst, rows),
+            (3, 1) => three::<T, D, 1, { XC + 2 }, LANES, { CH * 8 / LANES }>(c, layer, dst, rows),
+            (3, 2) => three::<T, D, 2, { 2 * XC + 1 }, LANES, { CH * 8 / LANES }>(c, layer, dst, rows),
             (1, 1) => conv_pointwise::rows::<T, D, 1>(c, layer, dst, rows),
             (1, 2) => conv_pointwise::rows::<T, D, 2>(c, layer, dst, rows),
             _ => return false,
@@ -76,19 +76,23 @@ impl Fast {
 /// Zeros for rows and columns outside the map.
 static ZERO: [f32; 2 * XC + 1] = [0.0; 2 * XC + 1];
 
-/// A 3×3 conv at stride `S` (`WIN` input columns per tile row): the whole tiles of [`CO`]
-/// channels at this build's width, the channels left over (fewer than `CO`) at 8 lanes.
-fn three<T: Elem, D: Dst, const S: usize, const WIN: usize>(
+/// A 3×3 conv at stride `S` (`WIN` input columns per tile row): the whole tiles of 2W channels
+/// at `W` lanes (the build's [`LANES`]; the tests run 16 in every build), `CW` = 8·[`CH`]/W input
+/// channels staged at a time, the channels left over (fewer than 2W) at 8 lanes.
+fn three<T: Elem, D: Dst, const S: usize, const WIN: usize, const W: usize, const CW: usize>(
     c: Call<'_>,
     layer: &Packed<'_, T>,
     dst: &mut D,
     rows: Range<usize>,
 ) {
-    let wide = if LANES > 8 { layer.c_out - layer.c_out % CO } else { 0 };
+    let c_out = layer.c_out;
+    let wide = if W > 8 { c_out - c_out % (2 * W) } else { 0 };
     if wide > 0 {
-        run::<T, D, 3, 9, S, WIN, LANES, { CH * 8 / LANES }>(c, layer, dst, rows.clone(), 0..wide);
+        run::<T, D, 3, 9, S, WIN, W, CW>(c, layer, dst, rows.clone(), 0..wide);
     }
-    run::<T, D, 3, 9, S, WIN, 8, CH>(c, layer, dst, rows, wide..layer.c_out);
+    if wide < c_out {
+        run::<T, D, 3, 9, S, WIN, 8, CH>(c, layer, dst, rows, wide..c_out);
+    }
 }
 
 /// `K`×`K` taps (`KK` = K²) at stride `S`; `WIN` = (XC − 1)·S + K input columns per tile row;
@@ -120,6 +124,8 @@ fn run<
     rows: Range<usize>,
     cos: Range<usize>,
 ) {
+    // The staged weights' frame: 36 KiB at either width.
+    const { assert!(C * KK * 2 * L * 4 <= 36 * 1024) };
     let Call { x, s, accumulate, relu, skip } = c;
     let ConvShape { h, w, .. } = s;
     let c_in = layer.c_in;
@@ -263,15 +269,15 @@ crate::nn::conv::conv_kernel_tests!(fast_f32_weights, Fast, f32, f32);
 crate::nn::conv::conv_kernel_tests!(fast_f16_weights, Fast, f32, half::f16);
 
 /// The 3×3 tiles at `L` lanes (`C` input channels staged) over all output channels, as a
-/// [`ConvKernel`] for the shared suite: [`Fast`]'s suites run the build's split (whole 2L-channel
-/// tiles, then 8 lanes), this runs each width alone in every build (16 lanes as two 8-lane
-/// steps where the build has no AVX-512), partial 32-channel tiles included.
+/// [`ConvKernel`] for the shared suite: this runs each width alone in every build (16 lanes as
+/// two 8-lane steps where the build has no AVX-512), partial 32-channel tiles included;
+/// [`Split`] the split of 16-lane tiles and an 8-lane rest.
 #[cfg(test)]
 struct Three<const L: usize, const C: usize>;
 
 #[cfg(test)]
 impl<const L: usize, const C: usize> ConvKernel<f32> for Three<L, C> {
-    const NAME: &'static str = "three";
+    const NAME: &'static str = if L == 8 { "3×3 at 8 lanes" } else { "3×3 at 16 lanes" };
     fn supports(s: ConvShape) -> bool {
         s.k == 3 && matches!(s.stride, 1 | 2)
     }
@@ -293,8 +299,38 @@ impl<const L: usize, const C: usize> ConvKernel<f32> for Three<L, C> {
     }
 }
 
+/// The 3×3 conv as an AVX-512 build computes it (whole 32-channel tiles at 16 lanes, the rest
+/// at 8), in every build.
+#[cfg(test)]
+struct Split;
+
+#[cfg(test)]
+impl ConvKernel<f32> for Split {
+    const NAME: &'static str = "3×3, 16-lane tiles and an 8-lane rest";
+    fn supports(s: ConvShape) -> bool {
+        Three::<8, CH>::supports(s)
+    }
+    fn exact(s: ConvShape) -> bool {
+        Three::<8, CH>::exact(s)
+    }
+    fn skips(_: ConvShape) -> bool {
+        true
+    }
+    fn conv<T: Elem>(c: Call<'_>, layer: &Packed<'_, T>, out: &mut [f32]) -> bool {
+        let mut dst = Flat { out, plane: c.s.out_cells() };
+        match (c.s.k, c.s.stride) {
+            (3, 1) => three::<T, _, 1, { XC + 2 }, 16, { CH / 2 }>(c, layer, &mut dst, 0..usize::MAX),
+            (3, 2) => three::<T, _, 2, { 2 * XC + 1 }, 16, { CH / 2 }>(c, layer, &mut dst, 0..usize::MAX),
+            _ => return false,
+        }
+        true
+    }
+}
+
 #[cfg(test)]
 crate::nn::conv::conv_kernel_tests!(three_8_lanes, Three<8, CH>, f32, f32);
+#[cfg(test)]
+crate::nn::conv::conv_kernel_tests!(split_16_and_8_lanes, Split, f32, f32);
 #[cfg(test)]
 crate::nn::conv::conv_kernel_tests!(three_16_lanes, Three<16, { CH / 2 }>, f32, f32);
 #[cfg(test)]
@@ -305,12 +341,14 @@ mod tests {
     use super::*;
     use crate::nn::conv::suite::same_bits;
 
-    /// The vector width changes no bit: 8 lanes, 16 lanes and the build's split give the same
-    /// outputs on every 3×3 shape of the suite, in every mode, with and without a mask.
+    /// The vector width changes no bit: 8 lanes, 16 lanes, their split (an AVX-512 build's) and
+    /// this build's fast kernel give the same outputs on every 3×3 shape of the suite, in every
+    /// mode, with and without a mask.
     #[test]
     fn every_width_gives_the_same_bits() {
         let ran = same_bits::<Three<8, CH>, Three<16, { CH / 2 }>>(23);
         assert!(ran >= 15, "only {ran} 3×3 shapes");
-        assert_eq!(same_bits::<Three<8, CH>, Fast>(29), ran);
+        assert_eq!(same_bits::<Three<8, CH>, Split>(29), ran);
+        assert_eq!(same_bits::<Split, Fast>(31), ran);
     }
 }

@@ -64,9 +64,10 @@ impl<I: Elem> ConvKernel<I> for Auto {
 }
 
 /// [`Auto`]'s conv, split over the host's `fork` when given and the conv is big enough. The
-/// fast kernel's blocks of [`CO`] output channels go half to each thread; an odd block left over
-/// is split by output rows, at the row that halves its active cells (all cells when dense).
-/// Other kernels split the output channels at a block. Each element is computed by the same
+/// fast kernel's whole tiles of [`CO`] output channels go half to each thread; an odd tile and
+/// the channels short of a tile are split by output rows, at the row that halves their active
+/// cells (all cells when dense). Other kernels split the output channels at a multiple of
+/// [`CHANNEL_SPLIT`]. Each element is computed by the same
 /// kernel in the same order as unsplit, so the result is the same bits.
 pub fn conv2d_par<I: Elem, T: Elem>(c: Call<'_, I>, layer: &Packed<'_, T>, out: &mut [f32], fork: Option<&dyn Fork>) {
     let s = c.s;
@@ -81,6 +82,10 @@ pub fn conv2d_par<I: Elem, T: Elem>(c: Call<'_, I>, layer: &Packed<'_, T>, out: 
         Auto::conv(c, layer, out);
     }
 }
+
+/// Where kernels other than the fast one split a layer's output channels between threads: a
+/// multiple of their blocks (8 channels in `conv_tiled.rs`).
+pub const CHANNEL_SPLIT: usize = 16;
 
 /// Some output channels of a layer and their output.
 type Part<'w, 'o, T> = (Packed<'w, T>, &'o mut [f32]);
@@ -129,14 +134,16 @@ fn split_fast<T: Elem>(c: Call<'_>, layer: &Packed<'_, T>, out: &mut [f32], f: &
     if out.len() < c_out * plane {
         return false;
     }
-    // Whole blocks for each thread: a = 0 .. pair, b = pair .. 2·pair; rows split the rest.
-    let pair = c_out.div_ceil(CO) / 2 * CO;
-    let b_end = (2 * pair).min(c_out);
+    // Whole tiles for each thread: a = 0 .. pair, b = pair .. 2·pair; rows split the rest (an
+    // odd tile and a partial one: fewer than 2·CO channels).
+    let pair = c_out / CO / 2 * CO;
+    let b_end = 2 * pair;
     let Some([(lab, oab), (ls, os)]) = split_at(layer, kk, out, plane, b_end) else { return false };
     let Some([(la, oa), (lb, ob)]) = split_at(&lab, kk, oab, plane, pair) else { return false };
     let shared = ls.c_out;
     let m = if shared > 0 { balance_row(oh, ow, c.skip) } else { oh };
-    let (mut top, mut bottom): ([&mut [f32]; CO], [&mut [f32]; CO]) = Default::default();
+    let mut top: [&mut [f32]; 2 * CO] = core::array::from_fn(|_| Default::default());
+    let mut bottom: [&mut [f32]; 2 * CO] = core::array::from_fn(|_| Default::default());
     for ((t, b), p) in top.iter_mut().zip(bottom.iter_mut()).zip(os.chunks_mut(plane)) {
         (*t, *b) = p.split_at_mut((m * ow).min(p.len()));
     }
@@ -160,7 +167,7 @@ fn split_fast<T: Elem>(c: Call<'_>, layer: &Packed<'_, T>, out: &mut [f32], f: &
 fn split_channels<I: Elem, T: Elem>(c: Call<'_, I>, layer: &Packed<'_, T>, out: &mut [f32], f: &dyn Fork) -> bool {
     let s = c.s;
     let plane = out_size(s.h, s.k, s.stride) * out_size(s.w, s.k, s.stride);
-    let half = (layer.c_out / 2).div_ceil(CO) * CO;
+    let half = (layer.c_out / 2).div_ceil(CHANNEL_SPLIT) * CHANNEL_SPLIT;
     if half == 0 || half >= layer.c_out {
         return false;
     }
@@ -234,6 +241,8 @@ mod tests {
             // A 1×1 at stride 1 whose odd block is split by rows: its lines of cells cross rows.
             (20, 48, 20, 25, 1, 1),
             (16, 80, 30, 30, 1, 2),
+            // An odd whole tile of 32 channels (AVX-512) beside a partial one, split by rows.
+            (8, 120, 20, 24, 3, 1),
         ] {
             let (oh, ow) = (out_size(h, k, st), out_size(w, k, st));
             let x: Vec<f32> = (0..c_in * h * w).map(|_| rnd()).collect();
@@ -265,7 +274,7 @@ mod tests {
                         Auto::conv(c16, &layer, &mut one);
                         let split = split_channels(c16, &layer, &mut two, &Serial);
                         // One block (14 channels) is not split by channels.
-                        assert_eq!(split, c_out > CO);
+                        assert_eq!(split, c_out > CHANNEL_SPLIT);
                         let mut par = old.clone();
                         conv2d_par(c16, &layer, &mut par, Some(&Serial));
                         assert!(one.iter().zip(&par).all(|(a, b)| a.to_bits() == b.to_bits()));
