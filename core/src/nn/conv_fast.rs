@@ -268,16 +268,15 @@ crate::nn::conv::conv_kernel_tests!(fast_f32_weights, Fast, f32, f32);
 #[cfg(test)]
 crate::nn::conv::conv_kernel_tests!(fast_f16_weights, Fast, f32, half::f16);
 
-/// The 3×3 tiles at `L` lanes (`C` input channels staged) over all output channels, as a
-/// [`ConvKernel`] for the shared suite: this runs each width alone in every build (16 lanes as
-/// two 8-lane steps where the build has no AVX-512), partial 32-channel tiles included;
-/// [`Split`] the split of 16-lane tiles and an 8-lane rest.
+/// The 3×3 conv as a build of `W` lanes computes it (whole 2W-channel tiles at `W` lanes, `CW`
+/// input channels staged, the rest at 8 lanes), as a [`ConvKernel`] for the shared suite: every
+/// build runs both widths (16 lanes as two 8-lane steps where the build has no AVX-512).
 #[cfg(test)]
-struct Three<const L: usize, const C: usize>;
+struct Three<const W: usize, const CW: usize>;
 
 #[cfg(test)]
-impl<const L: usize, const C: usize> ConvKernel<f32> for Three<L, C> {
-    const NAME: &'static str = if L == 8 { "3×3 at 8 lanes" } else { "3×3 at 16 lanes" };
+impl<const W: usize, const CW: usize> ConvKernel<f32> for Three<W, CW> {
+    const NAME: &'static str = if W == 8 { "3×3 at 8 lanes" } else { "3×3 at 16 lanes and an 8-lane rest" };
     fn supports(s: ConvShape) -> bool {
         s.k == 3 && matches!(s.stride, 1 | 2)
     }
@@ -289,38 +288,9 @@ impl<const L: usize, const C: usize> ConvKernel<f32> for Three<L, C> {
     }
     fn conv<T: Elem>(c: Call<'_>, layer: &Packed<'_, T>, out: &mut [f32]) -> bool {
         let mut dst = Flat { out, plane: c.s.out_cells() };
-        let all = 0..layer.c_out;
         match (c.s.k, c.s.stride) {
-            (3, 1) => run::<T, _, 3, 9, 1, { XC + 2 }, L, C>(c, layer, &mut dst, 0..usize::MAX, all),
-            (3, 2) => run::<T, _, 3, 9, 2, { 2 * XC + 1 }, L, C>(c, layer, &mut dst, 0..usize::MAX, all),
-            _ => return false,
-        }
-        true
-    }
-}
-
-/// The 3×3 conv as an AVX-512 build computes it (whole 32-channel tiles at 16 lanes, the rest
-/// at 8), in every build.
-#[cfg(test)]
-struct Split;
-
-#[cfg(test)]
-impl ConvKernel<f32> for Split {
-    const NAME: &'static str = "3×3, 16-lane tiles and an 8-lane rest";
-    fn supports(s: ConvShape) -> bool {
-        Three::<8, CH>::supports(s)
-    }
-    fn exact(s: ConvShape) -> bool {
-        Three::<8, CH>::exact(s)
-    }
-    fn skips(_: ConvShape) -> bool {
-        true
-    }
-    fn conv<T: Elem>(c: Call<'_>, layer: &Packed<'_, T>, out: &mut [f32]) -> bool {
-        let mut dst = Flat { out, plane: c.s.out_cells() };
-        match (c.s.k, c.s.stride) {
-            (3, 1) => three::<T, _, 1, { XC + 2 }, 16, { CH / 2 }>(c, layer, &mut dst, 0..usize::MAX),
-            (3, 2) => three::<T, _, 2, { 2 * XC + 1 }, 16, { CH / 2 }>(c, layer, &mut dst, 0..usize::MAX),
+            (3, 1) => three::<T, _, 1, { XC + 2 }, W, CW>(c, layer, &mut dst, 0..usize::MAX),
+            (3, 2) => three::<T, _, 2, { 2 * XC + 1 }, W, CW>(c, layer, &mut dst, 0..usize::MAX),
             _ => return false,
         }
         true
@@ -329,8 +299,6 @@ impl ConvKernel<f32> for Split {
 
 #[cfg(test)]
 crate::nn::conv::conv_kernel_tests!(three_8_lanes, Three<8, CH>, f32, f32);
-#[cfg(test)]
-crate::nn::conv::conv_kernel_tests!(split_16_and_8_lanes, Split, f32, f32);
 #[cfg(test)]
 crate::nn::conv::conv_kernel_tests!(three_16_lanes, Three<16, { CH / 2 }>, f32, f32);
 #[cfg(test)]
@@ -341,14 +309,13 @@ mod tests {
     use super::*;
     use crate::nn::conv::suite::same_bits;
 
-    /// The vector width changes no bit: 8 lanes, 16 lanes, their split (an AVX-512 build's) and
-    /// this build's fast kernel give the same outputs on every 3×3 shape of the suite, in every
-    /// mode, with and without a mask.
+    /// The vector width changes no bit: an 8-lane build's 3×3 conv, an AVX-512 build's and this
+    /// build's fast kernel give the same outputs on every 3×3 shape of the suite, in every mode,
+    /// with and without a mask.
     #[test]
     fn every_width_gives_the_same_bits() {
         let ran = same_bits::<Three<8, CH>, Three<16, { CH / 2 }>>(23);
         assert!(ran >= 15, "only {ran} 3×3 shapes");
-        assert_eq!(same_bits::<Three<8, CH>, Split>(29), ran);
-        assert_eq!(same_bits::<Split, Fast>(31), ran);
+        assert_eq!(same_bits::<Three<16, { CH / 2 }>, Fast>(29), ran);
     }
 }
