@@ -16,13 +16,14 @@ from .plot_runs import THRESHOLDS, read_run
 
 
 def seed_row(run: Path) -> dict:
-    """Epochs done and scheduled, training seconds (sum of epoch times), best epoch and its AP."""
+    """Epochs done and scheduled, training seconds (sum of epoch times; None for a record without
+    its curve), best epoch and its AP."""
     s = json.loads((run / "summary.json").read_text())
     b = json.loads((run / "best.json").read_text())
     val = read_run(run)["val"]
     return {"run": run.name, "done": s["epochs_done"], "epochs": s["epochs"],
-            "train_s": sum(v["epoch_s"] for v in val), "best_epoch": b["epoch"], "ap": b["ap"], "map": b["map"],
-            "num_pred": b["num_pred"]}
+            "train_s": sum(v["epoch_s"] for v in val) if val else None, "best_epoch": b["epoch"], "ap": b["ap"],
+            "map": b["map"], "num_pred": b.get("num_pred")}
 
 
 def card(model: Path, runs: list) -> str:
@@ -32,7 +33,8 @@ def card(model: Path, runs: list) -> str:
              "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         aps = " | ".join(f"{r['ap'][t]:.4f}" for t in THRESHOLDS)
-        lines.append(f"| {r['run']} | {r['done']} of {r['epochs']} | {r['train_s'] / 3600:.2f} h | {r['best_epoch']} | "
+        hours = "–" if r["train_s"] is None else f"{r['train_s'] / 3600:.2f} h"
+        lines.append(f"| {r['run']} | {r['done']} of {r['epochs']} | {hours} | {r['best_epoch']} | "
                      f"{aps} | {r['map']:.4f} |")
     lines += ["", f"file: {len(data)} bytes, SHA-256 `{hashlib.sha256(data).hexdigest()}`"]
     return "\n".join(lines)

@@ -3,7 +3,7 @@ spreads: every preset's best val car AP at 4 m and mAP per seed (`best.json`: th
 Rust core measured best), then multi-scale against single-scale for each renderer, kpbev-ss
 against pointpillars-ss, and which preset has the highest mean mAP.
 
-    cd train && ../.venv/bin/python -m kpbev_train.compare_runs --runs ~/kpbev-runs --epochs 60
+    cd train && ../.venv/bin/python -m kpbev_train.compare_runs --epochs 60
 
 Only finished runs count (`summary.json`: `epochs_done == epochs`) and only those of the
 schedule asked for, so that a 12-epoch run is never set against a 60-epoch one. The spread is
@@ -15,33 +15,30 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import statistics
 from pathlib import Path
 
 from .config import PRESETS
+from .record import LIVE, RECORDS, run_dirs
 
 #: The renderers whose single- and multi-scale presets are compared (SPEC 10 names).
 RENDERERS = ("pointpillars", "kppillars", "kpbev", "kppillarsbev")
 
-RUN = re.compile(r"^(?P<preset>[a-z]+-(?:ss|ms))-s(?P<seed>\d+)$")
 
-
-def finished_runs(runs: Path, epochs: int) -> dict[str, dict[int, dict]]:
-    """`{preset: {seed: best.json}}` of the finished runs of `epochs` epochs under `runs`."""
+def finished_runs(roots: list[Path], epochs: int) -> dict[str, dict[int, dict]]:
+    """`{preset: {seed: best.json}}` of the finished runs of `epochs` epochs in the run folders
+    and records under `roots` (`record.run_dirs`: the first root holding a run wins)."""
     out: dict[str, dict[int, dict]] = {}
-    for d in sorted(runs.iterdir()) if runs.is_dir() else []:
-        m = RUN.match(d.name)
-        if not m or m["preset"] not in PRESETS:
-            continue
-        try:
-            summary = json.loads((d / "summary.json").read_text())
-            best = json.loads((d / "best.json").read_text())
-        except (OSError, ValueError):
-            continue
-        if summary.get("epochs") != epochs or summary.get("epochs_done") != epochs:
-            continue
-        out.setdefault(m["preset"], {})[int(m["seed"])] = best
+    for preset, seeds in run_dirs(roots).items():
+        for seed, d in seeds.items():
+            try:
+                summary = json.loads((d / "summary.json").read_text())
+                best = json.loads((d / "best.json").read_text())
+            except (OSError, ValueError):
+                continue
+            if summary.get("epochs") != epochs or summary.get("epochs_done") != epochs:
+                continue
+            out.setdefault(preset, {})[seed] = best
     return out
 
 
@@ -128,7 +125,8 @@ def report(summary: dict[str, dict], epochs: int) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--runs", type=Path, default=Path.home() / "kpbev-runs")
+    ap.add_argument("--runs", type=Path, nargs="+", default=[LIVE, RECORDS],
+                    help="roots of run folders and records, the first holding a run wins")
     ap.add_argument("--epochs", type=int, default=60, help="the schedule compared (finished runs of it only)")
     ap.add_argument("--json", type=Path, help="also write the per-preset stats and comparisons as JSON")
     args = ap.parse_args(argv)

@@ -25,7 +25,7 @@ def test_finished_runs_of_one_schedule_give_means_spreads_and_comparisons(tmp_pa
     run(tmp_path, "kppillars-ss-s0", 12, 12, 0.9, 0.9)  # another schedule: left out
     (tmp_path / "notes").mkdir()
 
-    runs = finished_runs(tmp_path, 60)
+    runs = finished_runs([tmp_path], 60)
     assert sorted(runs) == ["kpbev-ms", "kpbev-ss", "pointpillars-ss"]
     s = summarise(runs)
     assert s["kpbev-ms"]["seeds"] == [0, 1, 2]

@@ -146,6 +146,7 @@ def test_plot_runs_reads_resumed_logs(tmp_path):
                                  "0,0,5.0,,,,,\n0,1,9.0,,,,,\n0,end,,,,,,4.0\n0,1,3.0,,,,,\n1,0,2.0,,,,,\n")
     (run / "val.csv").write_text("epoch,epoch_s,val_loss,ap0.5,ap1.0,ap2.0,ap4.0,map,num_pred\n"
                                  "0,1.0,4.0,0,0.1,0.2,0.3,0.15,10\n1,1.0,3.0,0,0.2,0.3,0.4,0.225,10\n")
+    (run / "summary.json").write_text('{"epochs_done": 2, "epochs": 60}')
     r = plot_runs.read_run(run)
     assert r["loss"] == {0: 4.0, 1: 2.0} and [v["map"] for v in r["val"]] == [0.15, 0.225]
     plot_runs.main(["--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "plots")])
