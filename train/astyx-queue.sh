@@ -2,12 +2,17 @@
 # Trains Astyx presets (compact backbone) one after another, each in a resumable run folder
 # $KPBEV_RUNS/<preset>-s<seed> (default ~/kpbev-runs, outside the checkout), at nice 19 so that
 # builds keep the CPU, with the val car AP of every epoch measured by the Rust core
-# (target/release/kpbev, built first) and the best epoch kept as best.safetensors.
-# A finished run (summary.json: epochs_done == epochs) is skipped, an interrupted one resumes
-# from its last epoch's checkpoint. Start one queue per core for two runs side by side.
+# (target/release/kpbev, built first) and the best epoch kept as best.safetensors; a finished
+# run's record goes to ../models/runs (kpbev_train.record), to be committed.
+# A finished run of the schedule asked for (its folder's or its record's summary.json: all
+# epochs done) is skipped, an interrupted one resumes from its last epoch's checkpoint. Start
+# one queue per core for two runs side by side.
 # Usage: bash train/astyx-queue.sh [--epochs N] [--threads T] PRESET:SEED ...
 #   e.g. nohup bash train/astyx-queue.sh --epochs 60 kpbev-ms:0 kpbev-ss:0 > ~/kpbev-runs/q1.log 2>&1 &
 set -euo pipefail
+# The whole script is one block, read before it runs: editing the file while a queue runs
+# (e.g. a git checkout) cannot change what that queue does next.
+{
 
 cd "$(dirname "${BASH_SOURCE[0]}")"
 RUNS="${KPBEV_RUNS:-$HOME/kpbev-runs}"
@@ -29,13 +34,23 @@ for job in "$@"; do
     preset="${job%%:*}"
     seed="${job##*:}"
     out="$RUNS/$preset-s$seed"
-    if [[ -f "$out/summary.json" ]] && ../.venv/bin/python -c "import json,sys; s=json.load(open(sys.argv[1])); sys.exit(s['epochs_done'] < s['epochs'])" "$out/summary.json"; then
-        echo "astyx-queue: $out is done"
+    done_in=""
+    for summary in "$out/summary.json" "../models/runs/$preset-s$seed/summary.json"; do
+        if [[ -f "$summary" ]] && ../.venv/bin/python -c "import json,sys; s=json.load(open(sys.argv[1])); sys.exit(not s['epochs_done'] == s['epochs'] == int(sys.argv[2]))" "$summary" "$EPOCHS"; then
+            done_in="$summary"
+            break
+        fi
+    done
+    if [[ -n "$done_in" ]]; then
+        echo "astyx-queue: $preset seed $seed ($EPOCHS epochs) is done: $done_in"
         continue
     fi
     echo "astyx-queue: $preset seed $seed -> $out ($(date -u +%FT%TZ))"
     nice -n 19 ../.venv/bin/python -m kpbev_train.train --preset "$preset" --compact --epochs "$EPOCHS" \
         --batch 4 --lr 2e-3 --threads "$THREADS" --val-limit 20 --val-ap --seed "$seed" \
         --out "$out" --resume --export "$out/$preset.safetensors"
+    ../.venv/bin/python -m kpbev_train.record "$out"
 done
 echo "astyx-queue: all done ($(date -u +%FT%TZ))"
+exit
+}
