@@ -23,8 +23,8 @@ from collections import defaultdict
 from pathlib import Path
 
 from .config import PRESETS
+from .evaluate import REPO
 
-REPO = Path(__file__).resolve().parents[2]
 #: Where the records are committed.
 RECORDS = REPO / "models" / "runs"
 #: The run folders of this machine (outside the checkout).
