@@ -110,6 +110,12 @@ fn anchors_of(g: &Grid, pos: &[f32]) -> (Vec<u32>, Vec<u32>, Vec<f32>, Vec<u32>)
     (cell[..len].to_vec(), count[..len].to_vec(), centroid[..2 * len].to_vec(), pa)
 }
 
+/// A Linear's `[c_out, c_in]` weights as the core packs them: `[c_in, c_out]`.
+fn linear_packed(w: &[f32], c_out: usize) -> Vec<f32> {
+    let c_in = w.len() / c_out;
+    (0..w.len()).map(|i| w[(i % c_out) * c_in + i / c_out]).collect()
+}
+
 #[test]
 fn hand_pillars_renderer() {
     let c = case("pillars.json");
@@ -124,9 +130,9 @@ fn hand_pillars_renderer() {
     close(&centroids, &flat(&c["expected_centroids"]), "centroids");
     let (mut cell, mut count, mut centroid) = (cells.clone(), counts.clone(), centroids.clone());
     let anchors = Anchors { cell: &mut cell, count: &mut count, centroid: &mut centroid, len: cells.len() };
-    let w = flat(&c["weight"]);
     let bias = flat(&c["bias"]);
     let c_out = bias.len();
+    let w = linear_packed(&flat(&c["weight"]), c_out);
     let layer = Packed { w: &w, bias: &bias, kernel_points: &[], c_in: 5, c_out };
     let mut input = vec![0f32; 8];
     let mut out = vec![0f32; c_out];
@@ -147,8 +153,12 @@ fn hand_kpbev_renderer() {
     assert_eq!(cells, want_cells);
     let (mut cell, mut count, mut centroid) = (cells.clone(), counts, centroids);
     let anchors = Anchors { cell: &mut cell, count: &mut count, centroid: &mut centroid, len: cells.len() };
-    let (l1, kw, l2, kp) =
-        (flat(&c["linear1"]), flat(&c["kpconv_k_cin_cout"]), flat(&c["linear2"]), flat(&c["kernel_points"]));
+    let (l1, kw, l2, kp) = (
+        linear_packed(&flat(&c["linear1"]), 2),
+        flat(&c["kpconv_k_cin_cout"]),
+        linear_packed(&flat(&c["linear2"]), 1),
+        flat(&c["kernel_points"]),
+    );
     let (z2, z1) = ([0f32; 2], [0f32; 1]);
     let layers = KpbevLayers {
         linear1: Packed { w: &l1, bias: &z2, kernel_points: &[], c_in: 8, c_out: 2 },

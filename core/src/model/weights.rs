@@ -169,15 +169,21 @@ pub fn pack<T: Elem>(cfg: &Config, plan: &Plan, st: &SafeTensors<'_>, w: &mut [T
             let vv = var.get_f32(c).unwrap_or(1.0);
             gv / libm::sqrtf(vv + eps)
         };
-        // Output channel of weight element i in the file's layout.
         let kp = match layer.kind {
             LayerKind::KpConvBn { kernel_points } => Some(kernel_points),
             _ => None,
         };
-        let per_out = wl.checked_div(co).unwrap_or(0);
+        let (per_out, co1) = (wl.checked_div(co).unwrap_or(0), co.max(1));
         for (i, d) in wdst.iter_mut().enumerate() {
-            let c = if kp.is_some() { i % co.max(1) } else { i / per_out.max(1) };
-            *d = T::from_f32(weight.get_f32(i).unwrap_or(0.0) * scale(c));
+            // The file's element for packed element i, and its output channel. A Linear's
+            // weights are stored transposed, `[c_in, c_out]`, so that its outputs are computed
+            // side by side (`nn/linear.rs`); the others keep the file's layout.
+            let (src, c) = match layer.kind {
+                LayerKind::LinearBn => ((i % co1) * per_out + i / co1, i % co1),
+                LayerKind::KpConvBn { .. } => (i, i % co1),
+                _ => (i, i / per_out.max(1)),
+            };
+            *d = T::from_f32(weight.get_f32(src).unwrap_or(0.0) * scale(c));
         }
         for c in 0..co {
             if let Some(d) = bdst.get_mut(c) {
@@ -200,7 +206,8 @@ pub fn pack<T: Elem>(cfg: &Config, plan: &Plan, st: &SafeTensors<'_>, w: &mut [T
 /// classification + regression conv).
 #[derive(Clone, Copy)]
 pub struct Packed<'w, T> {
-    /// Folded weights in the file's layout.
+    /// Folded weights in the file's layout, except a Linear's: transposed, `[c_in, c_out]`
+    /// (`pack`).
     pub w: &'w [T],
     /// Folded bias, one per output channel.
     pub bias: &'w [f32],

@@ -2,6 +2,7 @@
 //! `h_k(y) = max(0, 1 − ‖y − x_k‖ / ρ_k)`, a plain sum, then the folded BatchNorm and ReLU.
 
 use crate::model::weights::Packed;
+use crate::nn::linear::sum_rows;
 use crate::num::Elem;
 
 /// Input features: row `i` of a row-major matrix, columns `offset .. offset + channels`.
@@ -48,7 +49,11 @@ pub fn kpconv_at<T: Elem>(
     let c_out = layer.c_out;
     let k = layer.kernel_points.len() / 2;
     let (wacc, oacc) = acc.split_at_mut((k * c_in).min(acc.len()));
-    wacc.fill(0.0);
+    // The kernel points some neighbour reaches (bit kk; those from `MASKED` on count as
+    // reached): only their rows of `wacc` are zeroed, summed and multiplied out.
+    let mut reached = 0u64;
+    let is_reached = |mask: u64, kk: usize| kk >= MASKED || mask & (1 << kk) != 0;
+    wacc.get_mut(MASKED * c_in..).unwrap_or_default().fill(0.0);
     let inv = 1.0 / rho_k;
     // Kernel points farther than this (squared, with margin for rounding) have h <= 0 for sure:
     // skipping their square root changes no result (most kernel points are out of reach).
@@ -68,6 +73,10 @@ pub fn kpconv_at<T: Elem>(
                 continue;
             }
             if let Some(a) = wacc.get_mut(kk * c_in..kk * c_in + c_in) {
+                if !is_reached(reached, kk) {
+                    a.fill(0.0);
+                    reached |= 1 << kk;
+                }
                 for (a, v) in a.iter_mut().zip(f.iter()) {
                     *a += h * v.to_f32();
                 }
@@ -79,23 +88,23 @@ pub fn kpconv_at<T: Elem>(
         debug_assert!(false, "kpconv_at: accumulator scratch shorter than K x c_in + c_out");
         return;
     };
+    // `bias + Σ_j wacc_j · W_j` over the rows of `c_out` weights, `j` in order; the rows of the
+    // kernel points no neighbour reached and the zero values are left out (they add nothing).
     for (o, b) in o.iter_mut().zip(layer.bias.iter()) {
         *o = *b;
     }
-    for (j, &a) in wacc.iter().enumerate() {
-        if a == 0.0 {
-            continue;
-        }
-        if let Some(w) = layer.w.get(j * c_out..j * c_out + c_out) {
-            for (o, w) in o.iter_mut().zip(w.iter()) {
-                *o += a * w.to_f32();
-            }
+    for (kk, a) in wacc.chunks_exact(c_in.max(1)).enumerate() {
+        if is_reached(reached, kk) {
+            sum_rows::<T, true>(a, layer.w.get(kk * c_in * c_out..).unwrap_or_default(), o);
         }
     }
     for (d, v) in out.iter_mut().zip(o.iter()) {
         *d = T::from_f32(v.max(0.0));
     }
 }
+
+/// Kernel points whose reach one word records (`MAX_KERNEL_POINTS` is 32).
+const MASKED: usize = 64;
 
 /// `√x` for `x ≥ 0` in plain arithmetic (an inverse-square-root estimate from the bits, three
 /// Newton steps): within 2 ulp of the correctly rounded root (tested), and unlike libm's
@@ -113,7 +122,78 @@ fn sqrt(x: f32) -> f32 {
 
 #[cfg(test)]
 mod tests {
-    use super::{sqrt, Rows};
+    extern crate std;
+    use super::{kpconv_at, sqrt, Rows};
+    use crate::model::weights::Packed;
+    use std::vec::Vec;
+
+    fn values(n: usize, seed: u32, lo: f32, span: f32) -> Vec<f32> {
+        let mut s = seed;
+        (0..n)
+            .map(|_| {
+                s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                lo + span * ((s >> 8) as f32 / (1u32 << 24) as f32)
+            })
+            .collect()
+    }
+
+    /// The loop this replaced: every kernel point's row zeroed, one neighbour at a time over
+    /// every kernel point, then every nonzero value of the `K · c_in` rows times its weights.
+    #[allow(clippy::too_many_arguments)]
+    fn every_row(
+        q: [f32; 2],
+        nb: &[u32],
+        pos: &[f32],
+        f: &[f32],
+        c_in: usize,
+        w: &[f32],
+        b: &[f32],
+        kp: &[f32],
+        rho_k: f32,
+    ) -> Vec<f32> {
+        let (k, c_out) = (kp.len() / 2, b.len());
+        let mut acc = std::vec![0.0f32; k * c_in];
+        for &i in nb {
+            let i = i as usize;
+            let (yx, yy) = (pos[2 * i] - q[0], pos[2 * i + 1] - q[1]);
+            for kk in 0..k {
+                let (ex, ey) = (yx - kp[2 * kk], yy - kp[2 * kk + 1]);
+                let d2 = ex * ex + ey * ey;
+                let h = 1.0 - sqrt(d2) * (1.0 / rho_k);
+                if d2 <= rho_k * rho_k * 1.0001 && h > 0.0 {
+                    for c in 0..c_in {
+                        acc[kk * c_in + c] += h * f[i * c_in + c];
+                    }
+                }
+            }
+        }
+        let mut o = b.to_vec();
+        for (j, &a) in acc.iter().enumerate().filter(|(_, &a)| a != 0.0) {
+            for c in 0..c_out {
+                o[c] += a * w[j * c_out + c];
+            }
+        }
+        o.iter().map(|v| v.max(0.0)).collect()
+    }
+
+    #[test]
+    fn reached_rows_only_give_the_bits_of_every_row() {
+        let kp = values(30, 7, -0.9, 1.8);
+        for (c_in, c_out, n) in [(64, 64, 40), (5, 64, 12), (70, 9, 3), (64, 64, 0)] {
+            let pos = values(2 * n, 1, -2.0, 4.0);
+            // ReLU'd features: about a third are zero.
+            let f: Vec<f32> = values(n * c_in, 2, -0.5, 1.5).iter().map(|v| v.max(0.0)).collect();
+            let (w, b) = (values(15 * c_in * c_out, 3, -1.0, 2.0), values(c_out, 4, -0.2, 0.4));
+            let nb: Vec<u32> = (0..n as u32).rev().collect();
+            let layer = Packed { w: &w, bias: &b, kernel_points: &kp, c_in, c_out };
+            let rows = Rows { data: &f, stride: c_in, offset: 0, channels: c_in };
+            let (mut acc, mut out) = (std::vec![1.0f32; 15 * c_in + c_out], std::vec![0.0f32; c_out]);
+            kpconv_at([0.1, -0.2], &nb, &pos, rows, &layer, 0.8, &mut acc, &mut out);
+            let want = every_row([0.1, -0.2], &nb, &pos, &f, c_in, &w, &b, &kp, 0.8);
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&out), bits(&want), "{c_in} -> {c_out}, {n} neighbours");
+        }
+    }
 
     #[test]
     fn rows_are_the_matrix_rows() {
