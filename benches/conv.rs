@@ -36,6 +36,8 @@ fn bench(c: &mut Criterion) {
         ("expand 48->192 48x48 1x1", 48, 192, 48, 48, 1, 1),
         ("reduce 256->64 24x24 1x1", 256, 64, 24, 24, 1, 1),
         ("shortcut 96->192 96x96 1x1 s2", 96, 192, 96, 96, 1, 2),
+        // The shortest reduction, where the 1×1 kernel is weakest (docs/benchmarks.md).
+        ("short 32->24 96x96 1x1", 32, 24, 96, 96, 1, 1),
     ];
     // `cargo bench --bench conv -- FILTER` times only the rows whose `shape/kernel` name
     // contains FILTER (as criterion runs only those benchmarks), e.g. `-- 1x1`.
