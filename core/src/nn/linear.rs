@@ -72,17 +72,14 @@ mod tests {
     extern crate std;
     use super::{linear_relu, sum_rows, BLOCK};
     use crate::model::weights::Packed;
+    use crate::nn::conv::suite::uniform;
     use std::vec::Vec;
 
-    /// Values that round differently in another order of the sum.
+    /// `n` values in [−1.85, 1.85) from `seed` (`suite::uniform`): they round differently in
+    /// another order of the sum.
     fn values(n: usize, seed: u32) -> Vec<f32> {
-        let mut s = seed;
-        (0..n)
-            .map(|_| {
-                s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-                ((s >> 8) as f32 / (1u32 << 24) as f32 - 0.4) * 3.7
-            })
-            .collect()
+        let mut u = uniform(seed);
+        (0..n).map(|_| u() * 3.7).collect()
     }
 
     /// One output at a time, in the file's `[c_out, c_in]` layout: the loop this replaced.

@@ -125,16 +125,13 @@ mod tests {
     extern crate std;
     use super::{kpconv_at, sqrt, Rows};
     use crate::model::weights::Packed;
+    use crate::nn::conv::suite::uniform;
     use std::vec::Vec;
 
+    /// `n` values in [lo, lo + span) from `seed` (`suite::uniform`).
     fn values(n: usize, seed: u32, lo: f32, span: f32) -> Vec<f32> {
-        let mut s = seed;
-        (0..n)
-            .map(|_| {
-                s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-                lo + span * ((s >> 8) as f32 / (1u32 << 24) as f32)
-            })
-            .collect()
+        let mut u = uniform(seed);
+        (0..n).map(|_| lo + span * (u() + 0.5)).collect()
     }
 
     /// The loop this replaced: every kernel point's row zeroed, one neighbour at a time over
