@@ -28,7 +28,7 @@ done
 [[ -x ../target/release/kpbev ]] || { echo "astyx-queue: build the CLI first: cargo build --release -p kpbev" >&2; exit 2; }
 mkdir -p "$RUNS/bin"
 # The runs measure with a copy of the CLI, so a rebuild of target/ meanwhile cannot swap it mid-run.
-cp ../target/release/kpbev "$RUNS/bin/kpbev.new" && mv "$RUNS/bin/kpbev.new" "$RUNS/bin/kpbev"
+cp ../target/release/kpbev "$RUNS/bin/kpbev.new.$$" && mv "$RUNS/bin/kpbev.new.$$" "$RUNS/bin/kpbev"
 export KPBEV_CLI="$RUNS/bin/kpbev"
 for job in "$@"; do
     preset="${job%%:*}"
