@@ -1,10 +1,11 @@
 //! The fast kernel's 1×1 convs (stride 1 or 2) over f32 maps, as a matrix product whose vector
-//! lanes are output cells. A tile is two vectors of `L` consecutive output cells (one at a line's
-//! end) × a group of output channels ([`group_shape`]): 8 or 16 accumulators held in registers
-//! over the input channels, enough to cover the FMA latency of two pipes. One step is one input
-//! channel: the tile's input vectors loaded, each channel's weight broadcast once, a multiply-add
-//! per accumulator. `L` is the build's [`LANES`] (16 where it targets AVX-512, else 8: 16- or
-//! 32-cell tiles); the tests run both widths in every build, and they give the same bits.
+//! lanes are output cells. A tile is [`V`] = 3 vectors of `L` consecutive output cells (two or one
+//! at a line's end) × a group of output channels ([`group_shape`]): 12 accumulators held in
+//! registers over the input channels (8 in a line's end tiles), more than the 8 that cover the
+//! FMA latency of two pipes. One step is one input channel: the tile's input vectors loaded, each
+//! channel's weight broadcast once, a multiply-add per accumulator. `L` is the build's [`LANES`]
+//! (16 where it targets AVX-512, else 8: 24- or 48-cell tiles); the tests run both widths in every
+//! build, and they give the same bits.
 //!
 //! Why not the 3×3 tiling of `conv_fast.rs` (16 channels × 4 cells, the inputs broadcast): a 1×1
 //! has one tap per input channel, so that tile reads 4 cells of every input plane per step and
@@ -13,7 +14,7 @@
 //! - at stride 1 the cells of a band of rows are one line (cell i of every input plane makes
 //!   cell i of the output), so narrow maps (24 or 12 cells wide) fill whole tiles;
 //! - a tile's inputs ([`CH`] = 128 input channels at a time: most 1×1s in one chunk) are packed
-//!   once into an 8 KiB panel (16 KiB with AVX-512) on the stack and serve every output channel
+//!   once into a 12 KiB panel (24 KiB with AVX-512) on the stack and serve every output channel
 //!   from L1, a group at a time;
 //! - f32 weights are read in place (a channel's are one row of the `[co][ci]` layer); f16 ones
 //!   are widened for a block of [`CO`] channels at a time into 8 KiB of stack, and a tile then
@@ -35,7 +36,7 @@ use crate::num::Elem;
 
 /// Output channels per block (whole groups of every tile shape: [`group_shape`]).
 pub const CO: usize = 16;
-/// Input channels a packed tile holds (`CH · 2L · 4` bytes on the stack: 8 KiB, 16 with
+/// Input channels a packed tile holds (`CH · V · L · 4` bytes on the stack: 12 KiB, 24 with
 /// AVX-512), and whose f16 weights are widened at a time (8 KiB). 128 rather than 64: a
 /// chunk's start and store of the partial sums cost as much as a short chunk's sums (1.0–1.6×
 /// faster at 8 lanes with the vectorised start, `docs/benchmarks.md`); 16 and 32 were slower.
@@ -47,8 +48,14 @@ pub const BAND_CELLS: usize = 256;
 /// The weights of a channel the block lacks.
 const ZEROS: [f32; CH] = [0.0; CH];
 
-/// A tile's inputs, one input channel a row: `2L` cells as two vectors.
-type Panel<const L: usize> = [[[f32; L]; 2]; CH];
+/// Vectors of cells a whole tile has: 4 channels × 3 vectors = 12 accumulators of AVX2's 16
+/// registers (the other 4: the step's inputs and a broadcast weight), or of AVX-512's 32. With
+/// two vectors (8 accumulators) the 1×1 rows of `benches/conv.rs` ran at 33–67 % of the peak on
+/// Zen 3 (`docs/benchmarks.md`).
+pub const V: usize = 3;
+
+/// A tile's inputs, one input channel a row: up to `V · L` cells as `V` vectors.
+type Panel<const L: usize> = [[[f32; L]; V]; CH];
 
 /// A 1×1 conv at stride `S` (1 or 2) for output rows `rows` (clipped to the map), written
 /// through `dst`, with this build's vector width ([`LANES`]); cells `c.skip` marks inactive get
@@ -58,7 +65,7 @@ pub fn rows<T: Elem, D: Dst, const S: usize>(c: Call<'_>, layer: &Packed<'_, T>,
 }
 
 /// [`rows`] with vectors of `L` lanes (8 or 16: the same bits at either width). Never inlined:
-/// its panel and staged weights (up to 24 KiB) get a frame of their own, not one beside the 3×3
+/// its panel and staged weights (up to 32 KiB) get a frame of their own, not one beside the 3×3
 /// kernel's in the caller (`tests/core_threads.rs` runs every preset on a 64 KiB stack).
 #[inline(never)]
 pub fn rows_at<T: Elem, D: Dst, const S: usize, const L: usize>(
@@ -75,7 +82,7 @@ pub fn rows_at<T: Elem, D: Dst, const S: usize, const L: usize>(
     let plane = (h * w).max(1);
     let end = rows.end.min(oh);
     let mut staged = [[0.0f32; CH]; CO];
-    let mut panel = [[[0.0f32; L]; 2]; CH];
+    let mut panel = [[[0.0f32; L]; V]; CH];
     // The weights are read in place when they are f32 (a channel's weights are one row of the
     // `[co][ci]` layer), else a block's are widened into `staged` first. A packed tile serves
     // every output channel in the first case, one block in the second.
@@ -105,10 +112,9 @@ pub fn rows_at<T: Elem, D: Dst, const S: usize, const L: usize>(
                         if S == 1 { (y0 * ow, (y1 - y0) * ow, y0 * w) } else { ((y0 + l) * ow, ow, (y0 + l) * w * S) };
                     let mut i = 0;
                     while i < len {
-                        // Two-vector tiles, then one of a vector and a padded one for the rest of
-                        // the line.
-                        let n = (len - i).min(2 * L);
-                        let n = if n == 2 * L || n < L { n } else { L };
+                        // Whole tiles, then for the rest of the line one of two vectors, one of
+                        // a vector, and a padded one.
+                        let n = tile_cells::<L>(len - i);
                         let (at, base) = (at0 + i, ci0 * plane + from + i * S);
                         i += n;
                         if let Some(k) = skip {
@@ -147,35 +153,53 @@ pub fn rows_at<T: Elem, D: Dst, const S: usize, const L: usize>(
     }
 }
 
+/// The cells of the next tile when `rest` cells of a line are left: a whole tile (`V · L`), else
+/// two vectors, one, or the padded rest ([`group_shape`] has a group for each).
+#[inline(always)]
+fn tile_cells<const L: usize>(rest: usize) -> usize {
+    if rest >= V * L {
+        V * L
+    } else if rest >= 2 * L {
+        2 * L
+    } else {
+        rest.min(L)
+    }
+}
+
 /// The tile's inputs of its `nci` input channels (planes of `plane` cells from `x` on) into
-/// `panel`: `n` cells at stride `S`, zeros after them. A whole tile is a plain copy at stride 1
-/// and the first of each of `2L` pairs of values at stride 2.
+/// `panel`: `n` cells at stride `S`, zeros after them up to a whole vector (the vectors after
+/// those are not read). Whole vectors are a plain copy at stride 1 and the first of each of `L`
+/// pairs of values at stride 2.
 #[inline(always)]
 fn pack<const S: usize, const L: usize>(panel: &mut Panel<L>, x: &[f32], plane: usize, nci: usize, n: usize) {
+    let whole = n / L;
     for (p, row) in panel.iter_mut().zip(x.chunks(plane)).take(nci) {
-        if n == 2 * L {
-            if S == 1 {
-                if let Some((a, rest)) = row.split_first_chunk::<L>() {
-                    if let Some(b) = rest.first_chunk::<L>() {
-                        *p = [*a, *b];
-                        continue;
-                    }
-                }
-            } else {
-                // Pairs of input cells: an output cell reads the first of each.
-                let (pairs, _) = row.as_chunks::<2>();
-                if let Some((a, rest)) = pairs.split_first_chunk::<L>() {
-                    if let Some(b) = rest.first_chunk::<L>() {
-                        *p = [a.map(|v| v[0]), b.map(|v| v[0])];
-                        continue;
-                    }
-                }
-            }
+        if n.is_multiple_of(L) && copy_vectors::<S, L>(p, row, whole) {
+            continue;
         }
-        for (j, v) in p.as_flattened_mut().iter_mut().enumerate() {
+        for (j, v) in p.as_flattened_mut().iter_mut().enumerate().take(L * n.div_ceil(L)) {
             *v = if j < n { row.get(j * S).copied().unwrap_or(0.0) } else { 0.0 };
         }
     }
+}
+
+/// The first `m` vectors of `p` from `row` at stride `S` (pairs of input cells at stride 2: an
+/// output cell reads the first of each); false (and `p` partly written) where `row` is shorter.
+#[inline(always)]
+fn copy_vectors<const S: usize, const L: usize>(p: &mut [[f32; L]; V], row: &[f32], m: usize) -> bool {
+    for (v, d) in p.iter_mut().enumerate().take(m) {
+        let from = row.get(v * L * S..).unwrap_or(&[]);
+        let got = if S == 1 {
+            from.first_chunk::<L>().copied()
+        } else {
+            from.as_chunks::<2>().0.first_chunk::<L>().map(|a| a.map(|v| v[0]))
+        };
+        match got {
+            Some(a) => *d = a,
+            None => return false,
+        }
+    }
+    true
 }
 
 /// One tile over one chunk, a group of channels at a time ([`group_shape`]).
@@ -189,7 +213,7 @@ fn tile<T: Elem, D: Dst, const L: usize>(
     layer: &Packed<'_, T>,
     dst: &mut D,
 ) {
-    let mut acc = [[0.0f32; L]; 16];
+    let mut acc = [[0.0f32; L]; 12];
     let (mr, nv) = group_shape::<L>(tile.n);
     for g in 0..tile.nco.div_ceil(mr) {
         let r0 = g * mr;
@@ -198,9 +222,9 @@ fn tile<T: Elem, D: Dst, const L: usize>(
         let w = chunk.weights.get(r0..).unwrap_or(&[]);
         // A group starts at a multiple of its size inside the 16 channels of a block.
         let done = match (mr, nv) {
+            (4, 3) => w.first_chunk::<4>().map(|w| sums4x3(panel, w, &mut acc)),
             (4, 2) => acc.first_chunk_mut::<8>().zip(w.first_chunk::<4>()).map(|(a, w)| sums4x2(panel, w, a)),
             (8, 1) => acc.first_chunk_mut::<8>().zip(w.first_chunk::<8>()).map(|(a, w)| sums8x1(panel, w, a)),
-            (8, 2) => w.first_chunk::<8>().map(|w| sums8x2(panel, w, &mut acc)),
             _ => None,
         };
         debug_assert!(done.is_some(), "1×1 group at {r0} of a {}-cell tile", tile.n);
@@ -216,7 +240,7 @@ fn sums4x2<const L: usize>(panel: &Panel<L>, w: &[&[f32]; 4], acc: &mut [[f32; L
     let [mut a0, mut b0, mut a1, mut b1, mut a2, mut b2, mut a3, mut b3] = *acc;
     let [r0, r1, r2, r3] = *w;
     let steps = panel.iter().zip(r0).zip(r1).zip(r2).zip(r3);
-    for (((([xa, xb], &w0), &w1), &w2), &w3) in steps {
+    for (((([xa, xb, _], &w0), &w1), &w2), &w3) in steps {
         madd(&mut a0, xa, w0, FUSE);
         madd(&mut b0, xb, w0, FUSE);
         madd(&mut a1, xa, w1, FUSE);
@@ -235,7 +259,7 @@ fn sums8x1<const L: usize>(panel: &Panel<L>, w: &[&[f32]; 8], acc: &mut [[f32; L
     let [mut a0, mut a1, mut a2, mut a3, mut a4, mut a5, mut a6, mut a7] = *acc;
     let [r0, r1, r2, r3, r4, r5, r6, r7] = *w;
     let steps = panel.iter().zip(r0).zip(r1).zip(r2).zip(r3).zip(r4).zip(r5).zip(r6).zip(r7);
-    for (((((((([xa, _], &w0), &w1), &w2), &w3), &w4), &w5), &w6), &w7) in steps {
+    for (((((((([xa, ..], &w0), &w1), &w2), &w3), &w4), &w5), &w6), &w7) in steps {
         madd(&mut a0, xa, w0, FUSE);
         madd(&mut a1, xa, w1, FUSE);
         madd(&mut a2, xa, w2, FUSE);
@@ -248,45 +272,42 @@ fn sums8x1<const L: usize>(panel: &Panel<L>, w: &[&[f32]; 8], acc: &mut [[f32; L
     *acc = [a0, a1, a2, a3, a4, a5, a6, a7];
 }
 
-/// A group of 8 channels over two vectors of cells (the AVX-512 tile: 16 accumulators of the 32
-/// registers): two vectors of inputs, eight weights, sixteen multiply-adds.
+/// A group of 4 channels over three vectors of cells (the whole tile): per input channel three
+/// vectors of inputs, each channel's weight broadcast, twelve multiply-adds.
 #[inline(always)]
-fn sums8x2<const L: usize>(panel: &Panel<L>, w: &[&[f32]; 8], acc: &mut [[f32; L]; 16]) {
-    let [mut a0, mut b0, mut a1, mut b1, mut a2, mut b2, mut a3, mut b3, mut a4, mut b4, mut a5, mut b5, mut a6, mut b6, mut a7, mut b7] =
-        *acc;
-    let [r0, r1, r2, r3, r4, r5, r6, r7] = *w;
-    let steps = panel.iter().zip(r0).zip(r1).zip(r2).zip(r3).zip(r4).zip(r5).zip(r6).zip(r7);
-    for (((((((([xa, xb], &w0), &w1), &w2), &w3), &w4), &w5), &w6), &w7) in steps {
+fn sums4x3<const L: usize>(panel: &Panel<L>, w: &[&[f32]; 4], acc: &mut [[f32; L]; 12]) {
+    let [mut a0, mut b0, mut c0, mut a1, mut b1, mut c1, mut a2, mut b2, mut c2, mut a3, mut b3, mut c3] = *acc;
+    let [r0, r1, r2, r3] = *w;
+    let steps = panel.iter().zip(r0).zip(r1).zip(r2).zip(r3);
+    for (((([xa, xb, xc], &w0), &w1), &w2), &w3) in steps {
         madd(&mut a0, xa, w0, FUSE);
         madd(&mut b0, xb, w0, FUSE);
+        madd(&mut c0, xc, w0, FUSE);
         madd(&mut a1, xa, w1, FUSE);
         madd(&mut b1, xb, w1, FUSE);
+        madd(&mut c1, xc, w1, FUSE);
         madd(&mut a2, xa, w2, FUSE);
         madd(&mut b2, xb, w2, FUSE);
+        madd(&mut c2, xc, w2, FUSE);
         madd(&mut a3, xa, w3, FUSE);
         madd(&mut b3, xb, w3, FUSE);
-        madd(&mut a4, xa, w4, FUSE);
-        madd(&mut b4, xb, w4, FUSE);
-        madd(&mut a5, xa, w5, FUSE);
-        madd(&mut b5, xb, w5, FUSE);
-        madd(&mut a6, xa, w6, FUSE);
-        madd(&mut b6, xb, w6, FUSE);
-        madd(&mut a7, xa, w7, FUSE);
-        madd(&mut b7, xb, w7, FUSE);
+        madd(&mut c3, xc, w3, FUSE);
     }
-    *acc = [a0, b0, a1, b1, a2, b2, a3, b3, a4, b4, a5, b5, a6, b6, a7, b7];
+    *acc = [a0, b0, c0, a1, b1, c1, a2, b2, c2, a3, b3, c3];
 }
 
 /// Whether this build fuses the 1×1 steps ([`fuses`]).
 const FUSE: bool = fuses(1, 1);
 
-/// Channels per group of a tile of `n` cells, and vectors per channel: a two-vector tile takes 4
-/// channels of 8-lane vectors (8 accumulators of the 16 AVX2 registers) or 8 of 16-lane ones (16
-/// of AVX-512's 32); a one-vector tile takes 8.
+/// Channels per group of a tile of `n` cells ([`tile_cells`]), and vectors per channel: a whole
+/// tile takes 4 channels × 3 vectors (12 accumulators), a two-vector one 4 × 2 and a one-vector
+/// one 8 × 1 (8 each). Each divides the 16 channels of a block.
 #[inline(always)]
 fn group_shape<const L: usize>(n: usize) -> (usize, usize) {
-    if n == 2 * L {
-        (if L >= 16 { 8 } else { 4 }, 2)
+    if n == V * L {
+        (4, V)
+    } else if n == 2 * L {
+        (4, 2)
     } else {
         (8, 1)
     }
