@@ -48,6 +48,8 @@ mod post;
 #[allow(missing_docs)] // internal (see `internal` below): documented where it helps
 mod render;
 mod stats;
+#[cfg(test)]
+mod test_rng;
 
 pub use backbone::{Backbone, Grids};
 pub use detector::arena_bytes;
