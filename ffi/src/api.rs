@@ -16,7 +16,7 @@ use core::ffi::{c_char, c_void};
 use core::ptr;
 
 use kpbev_core::worst_case::{self, Layout};
-use kpbev_core::{Capacities, Pose};
+use kpbev_core::{Capacities, Detector, Pose};
 
 use crate::boundary::{
     bytes, detections_mut, guard, guard_value, non_null, radar_points, radar_points_mut, read, write,
@@ -268,26 +268,14 @@ pub extern "C" fn kpbev_release(det: *mut kpbev_detector) -> kpbev_status {
 /// `kpbev_reset`) to `*out` (zeroed on failure).
 #[no_mangle]
 pub extern "C" fn kpbev_frame_stats(det: *const kpbev_detector, out: *mut kpbev_frame_stats) -> kpbev_status {
-    guard(|| {
-        non_null(out)?;
-        write(out, kpbev_frame_stats::default());
-        let h = Handle::check(det)?;
-        write(out, kpbev_frame_stats::from(h.det().stats()));
-        Ok(())
-    })
+    copy_out(det, out, |d| kpbev_frame_stats::from(d.stats()))
 }
 
 /// Copies what the detector runs (preset, renderer, grid, scales, classes, weight precision,
 /// capacities) to `*out` (zeroed on failure).
 #[no_mangle]
 pub extern "C" fn kpbev_model_info(det: *const kpbev_detector, out: *mut kpbev_model_info) -> kpbev_status {
-    guard(|| {
-        non_null(out)?;
-        write(out, kpbev_model_info::default());
-        let d = Handle::check(det)?.det();
-        write(out, kpbev_model_info::new(d.config(), d.capacities(), d.precision()));
-        Ok(())
-    })
+    copy_out(det, out, |d| kpbev_model_info::new(d.config(), d.capacities(), d.precision()))
 }
 
 /// Hands in the clock for per-stage timing: `now_ns(ctx)` returns nanoseconds since any fixed
@@ -312,11 +300,21 @@ pub extern "C" fn kpbev_set_clock(
 /// `*out` (zeroed on failure).
 #[no_mangle]
 pub extern "C" fn kpbev_stage_times(det: *const kpbev_detector, out: *mut kpbev_stage_times) -> kpbev_status {
+    copy_out(det, out, |d| kpbev_stage_times::from(d.stage_times()))
+}
+
+/// The body of the exports that copy something of a live detector to `*out`: `*out` zeroed
+/// first (so it is zeroed on failure), then `read`'s value of the detector `det` written.
+fn copy_out<T: Default>(
+    det: *const kpbev_detector,
+    out: *mut T,
+    read: impl FnOnce(&Detector<'static>) -> T,
+) -> kpbev_status {
     guard(|| {
         non_null(out)?;
-        write(out, kpbev_stage_times::default());
-        let h = Handle::check(det)?;
-        write(out, kpbev_stage_times::from(h.det().stage_times()));
+        write(out, T::default());
+        let d = Handle::check(det)?.det();
+        write(out, read(d));
         Ok(())
     })
 }
