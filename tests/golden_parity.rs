@@ -241,25 +241,21 @@ fn stage_by_stage(r: &mut Report, cfg: &Config, model: &[u8], g: &HashMap<&str, 
     }
     let (mut keys, mut vals) = (vec![0u64; slots], vec![0u32; slots]);
     let (mut start, mut fill, mut bucket, mut order) = (vec![0u32; n + 1], vec![0u32; n], vec![0u32; n], vec![0u32; n]);
+    let mut index_bufs = IndexBuffers {
+        keys: &mut keys,
+        vals: &mut vals,
+        start: &mut start,
+        fill: &mut fill,
+        bucket: &mut bucket,
+        order: &mut order,
+    };
+    let origin = [cfg.grid.x_min, cfg.grid.y_min];
     let rc = cfg.render_channels as usize;
     // One scratch for preprocessing (which needs only its neighbour query and accumulators)
     // and the renderers.
     let mut sb = common::ScratchBufs::new((cp + 7).max(rc), rc, n, mnb, k * cp.max(rc).max(64) + 1024);
     if let Some(pre) = cfg.preprocess {
-        let index = RadiusIndex::build(
-            IndexBuffers {
-                keys: &mut keys,
-                vals: &mut vals,
-                start: &mut start,
-                fill: &mut fill,
-                bucket: &mut bucket,
-                order: &mut order,
-            },
-            &pos,
-            n,
-            [cfg.grid.x_min, cfg.grid.y_min],
-            pre.rho,
-        );
+        let index = RadiusIndex::build(index_bufs.reborrow(), &pos, n, origin, pre.rho);
         let c = pre.channels as usize;
         let (mut ping, mut pong) = (vec![0f32; n * c], vec![0f32; n * c]);
         let buf = PreBuffers { ping: &mut ping, pong: &mut pong, scratch: sb.scratch() };
@@ -312,20 +308,7 @@ fn stage_by_stage(r: &mut Report, cfg: &Config, model: &[u8], g: &HashMap<&str, 
                     linear2: wc.take(Part::KpbevLinear2 { scale: i as u8 }, rc, rc).expect("linear2"),
                 };
                 let (rho, rho_k) = cfg.kpbev_radius(i);
-                let index = RadiusIndex::build(
-                    IndexBuffers {
-                        keys: &mut keys,
-                        vals: &mut vals,
-                        start: &mut start,
-                        fill: &mut fill,
-                        bucket: &mut bucket,
-                        order: &mut order,
-                    },
-                    &pos,
-                    n,
-                    [cfg.grid.x_min, cfg.grid.y_min],
-                    rho,
-                );
+                let index = RadiusIndex::build(index_bufs.reborrow(), &pos, n, origin, rho);
                 let mut point_feat = vec![0f32; n * rc];
                 let buf =
                     KpbevBuffers { point_feat: &mut point_feat, anchor_feat: &mut anchor_feat, scratch: sb.scratch() };

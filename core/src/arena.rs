@@ -15,6 +15,7 @@ use bytemuck::Pod;
 use crate::error::{Capacity, Error};
 use crate::frame::sweeps::{META_WORDS, POINT_FLOATS, SENSOR_WORDS};
 use crate::grid::hash::slots_for;
+use crate::grid::neighbors::IndexBuffers;
 use crate::model::config::{Config, MAX_DETECTIONS_LIMIT, MAX_SCALES, RAW_FEATURES, STAGES};
 use crate::model::plan::{Plan, Slot, SlotSize, SLOTS};
 use crate::model::weights::WeightDtype;
@@ -278,12 +279,8 @@ pub struct PointPhase<'b, T> {
     pub pos: &'b mut [f32],
     pub feat: &'b mut [T],
     pub point_anchor: &'b mut [u32],
-    pub idx_keys: &'b mut [u64],
-    pub idx_vals: &'b mut [u32],
-    pub idx_start: &'b mut [u32],
-    pub idx_fill: &'b mut [u32],
-    pub idx_bucket: &'b mut [u32],
-    pub idx_order: &'b mut [u32],
+    /// The radius index's scratch (preprocessing's, then each KPBEV renderer's).
+    pub index: IndexBuffers<'b>,
     pub ping: &'b mut [T],
     pub pong: &'b mut [T],
     pub tab_keys: &'b mut [u64],
@@ -308,12 +305,14 @@ pub fn carve_points<'b, T: Pod>(c: &mut Carver<'b>, s: &Sizes) -> Result<PointPh
         pos: c.take(mul(2, n)?)?,
         feat: c.take(mul(n, s.point_channels)?)?,
         point_anchor: c.take(n)?,
-        idx_keys: c.take(s.index_slots)?,
-        idx_vals: c.take(s.index_slots)?,
-        idx_start: c.take(add(n, 1)?)?,
-        idx_fill: c.take(n)?,
-        idx_bucket: c.take(n)?,
-        idx_order: c.take(n)?,
+        index: IndexBuffers {
+            keys: c.take(s.index_slots)?,
+            vals: c.take(s.index_slots)?,
+            start: c.take(add(n, 1)?)?,
+            fill: c.take(n)?,
+            bucket: c.take(n)?,
+            order: c.take(n)?,
+        },
         ping: c.take(mul(n, s.pre_channels)?)?,
         pong: c.take(mul(n, s.pre_channels)?)?,
         tab_keys: c.take(slots)?,

@@ -15,7 +15,7 @@ pub use crate::frame::sweeps::RadarPoint;
 use crate::frame::sweeps::SweepStore;
 use crate::grid::anchors::{build_anchors, Anchors};
 use crate::grid::hash::CellTable;
-use crate::grid::neighbors::{IndexBuffers, RadiusIndex};
+use crate::grid::neighbors::RadiusIndex;
 use crate::model::config::{Config, Renderer};
 use crate::model::file::ModelFile;
 use crate::model::plan::{Part, Plan, Section};
@@ -312,24 +312,10 @@ impl<'a> Detector<'a> {
                 return Ok(0);
             }
             let pos = &*pp.pos;
-            let idx_keys = pp.idx_keys;
-            let idx_vals = pp.idx_vals;
-            let (start, fill, bucket, order) = (pp.idx_start, pp.idx_fill, pp.idx_bucket, pp.idx_order);
+            let mut index_bufs = pp.index;
+            let origin = [cfg.grid.x_min, cfg.grid.y_min];
             if let Some(pre) = cfg.preprocess {
-                let index = RadiusIndex::build(
-                    IndexBuffers {
-                        keys: &mut *idx_keys,
-                        vals: &mut *idx_vals,
-                        start: &mut *start,
-                        fill: &mut *fill,
-                        bucket: &mut *bucket,
-                        order: &mut *order,
-                    },
-                    pos,
-                    n,
-                    [cfg.grid.x_min, cfg.grid.y_min],
-                    pre.rho,
-                );
+                let index = RadiusIndex::build(index_bufs.reborrow(), pos, n, origin, pre.rho);
                 let [first, other] = &mut pp.scratch;
                 let buf = PreBuffers { ping: &mut *pp.ping, pong: &mut *pp.pong, scratch: first.reborrow() };
                 let second = self.fork.map(|fork| Second { fork, scratch: other.reborrow() });
@@ -369,20 +355,7 @@ impl<'a> Detector<'a> {
                             linear2: wc.take(Part::KpbevLinear2 { scale }, rc, rc)?,
                         };
                         let (rho, rho_k) = cfg.kpbev_radius(i);
-                        let index = RadiusIndex::build(
-                            IndexBuffers {
-                                keys: &mut *idx_keys,
-                                vals: &mut *idx_vals,
-                                start: &mut *start,
-                                fill: &mut *fill,
-                                bucket: &mut *bucket,
-                                order: &mut *order,
-                            },
-                            pos,
-                            n,
-                            [cfg.grid.x_min, cfg.grid.y_min],
-                            rho,
-                        );
+                        let index = RadiusIndex::build(index_bufs.reborrow(), pos, n, origin, rho);
                         let [first, other] = &mut pp.scratch;
                         let second = self.fork.map(|fork| Second { fork, scratch: other.reborrow() });
                         let buf = KpbevBuffers {

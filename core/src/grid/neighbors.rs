@@ -22,6 +22,21 @@ pub struct IndexBuffers<'b> {
     pub order: &'b mut [u32],
 }
 
+impl IndexBuffers<'_> {
+    /// The same buffers, borrowed again: one index at a time (the preprocessing's, then each
+    /// renderer's) is built in them.
+    pub fn reborrow(&mut self) -> IndexBuffers<'_> {
+        IndexBuffers {
+            keys: &mut *self.keys,
+            vals: &mut *self.vals,
+            start: &mut *self.start,
+            fill: &mut *self.fill,
+            bucket: &mut *self.bucket,
+            order: &mut *self.order,
+        }
+    }
+}
+
 /// A built index.
 pub struct RadiusIndex<'b> {
     table: CellTable<'b>,
