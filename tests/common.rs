@@ -5,6 +5,8 @@ use std::sync::OnceLock;
 
 use kpbev::astyx;
 use kpbev::model_file::{new_random_model, preset_config, Dtype};
+use kpbev_core::internal::grid::hash::slots_for;
+use kpbev_core::internal::grid::neighbors::IndexBuffers;
 use kpbev_core::internal::point::scratch::Scratch;
 use kpbev_core::{arena_bytes, Capacities, Config, Detection, Detector, GridKind, Pose, Preset, RadarPoint, Size};
 
@@ -84,6 +86,42 @@ pub struct ScratchBufs {
     nb: Vec<u32>,
     acc: Vec<f32>,
     kp_out: Vec<f32>,
+}
+
+/// The radius index's six buffers for `n` points, owned (the arena's sizes:
+/// `core/src/arena.rs`, `carve_points`).
+pub struct IndexBufs {
+    keys: Vec<u64>,
+    vals: Vec<u32>,
+    start: Vec<u32>,
+    fill: Vec<u32>,
+    bucket: Vec<u32>,
+    order: Vec<u32>,
+}
+
+impl IndexBufs {
+    pub fn new(n: usize) -> Self {
+        let slots = slots_for(n);
+        IndexBufs {
+            keys: vec![0; slots],
+            vals: vec![0; slots],
+            start: vec![0; n + 1],
+            fill: vec![0; n],
+            bucket: vec![0; n],
+            order: vec![0; n],
+        }
+    }
+
+    pub fn buffers(&mut self) -> IndexBuffers<'_> {
+        IndexBuffers {
+            keys: &mut self.keys,
+            vals: &mut self.vals,
+            start: &mut self.start,
+            fill: &mut self.fill,
+            bucket: &mut self.bucket,
+            order: &mut self.order,
+        }
+    }
 }
 
 impl ScratchBufs {

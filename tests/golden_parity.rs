@@ -15,7 +15,7 @@ use kpbev_core::internal::frame::aggregate::aggregate;
 use kpbev_core::internal::frame::sweeps::{SweepStore, META_WORDS, SENSOR_WORDS};
 use kpbev_core::internal::grid::anchors::{build_anchors, Anchors};
 use kpbev_core::internal::grid::hash::{slots_for, CellTable};
-use kpbev_core::internal::grid::neighbors::{IndexBuffers, RadiusIndex};
+use kpbev_core::internal::grid::neighbors::RadiusIndex;
 use kpbev_core::internal::model::config::STAGES;
 use kpbev_core::internal::model::safetensors::SafeTensors;
 use kpbev_core::internal::model::weights::{pack, weight_sizes, WeightCursor, Weights};
@@ -239,23 +239,14 @@ fn stage_by_stage(r: &mut Report, cfg: &Config, model: &[u8], g: &HashMap<&str, 
     for (i, row) in feat5.chunks_exact(5).enumerate() {
         feat[i * cp..i * cp + 5].copy_from_slice(row);
     }
-    let (mut keys, mut vals) = (vec![0u64; slots], vec![0u32; slots]);
-    let (mut start, mut fill, mut bucket, mut order) = (vec![0u32; n + 1], vec![0u32; n], vec![0u32; n], vec![0u32; n]);
-    let mut index_bufs = IndexBuffers {
-        keys: &mut keys,
-        vals: &mut vals,
-        start: &mut start,
-        fill: &mut fill,
-        bucket: &mut bucket,
-        order: &mut order,
-    };
+    let mut index_bufs = common::IndexBufs::new(n);
     let origin = [cfg.grid.x_min, cfg.grid.y_min];
     let rc = cfg.render_channels as usize;
     // One scratch for preprocessing (which needs only its neighbour query and accumulators)
     // and the renderers.
     let mut sb = common::ScratchBufs::new((cp + 7).max(rc), rc, n, mnb, k * cp.max(rc).max(64) + 1024);
     if let Some(pre) = cfg.preprocess {
-        let index = RadiusIndex::build(index_bufs.reborrow(), &pos, n, origin, pre.rho);
+        let index = RadiusIndex::build(index_bufs.buffers(), &pos, n, origin, pre.rho);
         let c = pre.channels as usize;
         let (mut ping, mut pong) = (vec![0f32; n * c], vec![0f32; n * c]);
         let buf = PreBuffers { ping: &mut ping, pong: &mut pong, scratch: sb.scratch() };
@@ -308,7 +299,7 @@ fn stage_by_stage(r: &mut Report, cfg: &Config, model: &[u8], g: &HashMap<&str, 
                     linear2: wc.take(Part::KpbevLinear2 { scale: i as u8 }, rc, rc).expect("linear2"),
                 };
                 let (rho, rho_k) = cfg.kpbev_radius(i);
-                let index = RadiusIndex::build(index_bufs.reborrow(), &pos, n, origin, rho);
+                let index = RadiusIndex::build(index_bufs.buffers(), &pos, n, origin, rho);
                 let mut point_feat = vec![0f32; n * rc];
                 let buf =
                     KpbevBuffers { point_feat: &mut point_feat, anchor_feat: &mut anchor_feat, scratch: sb.scratch() };

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use kpbev_core::internal::grid::anchors::{build_anchors, Anchors};
 use kpbev_core::internal::grid::hash::{slots_for, CellTable};
-use kpbev_core::internal::grid::neighbors::{IndexBuffers, RadiusIndex};
+use kpbev_core::internal::grid::neighbors::RadiusIndex;
 use kpbev_core::internal::model::config::Grid;
 use kpbev_core::internal::model::weights::Packed;
 use kpbev_core::internal::nn::conv::{Call, ConvKernel, ConvShape};
@@ -52,22 +52,8 @@ fn grid(v: &Value) -> Grid {
 /// A radius index over `pos` (the buffers are leaked: tests only).
 fn index(pos: &[f32], radius: f32) -> RadiusIndex<'static> {
     let n = pos.len() / 2;
-    let s = slots_for(n);
-    let leak32 = |len: usize| -> &'static mut [u32] { Box::leak(vec![0u32; len].into_boxed_slice()) };
-    RadiusIndex::build(
-        IndexBuffers {
-            keys: Box::leak(vec![0u64; s].into_boxed_slice()),
-            vals: leak32(s),
-            start: leak32(n + 1),
-            fill: leak32(n),
-            bucket: leak32(n),
-            order: leak32(n),
-        },
-        pos,
-        n,
-        [-100.0, -100.0],
-        radius,
-    )
+    let bufs = Box::leak(Box::new(crate::common::IndexBufs::new(n)));
+    RadiusIndex::build(bufs.buffers(), pos, n, [-100.0, -100.0], radius)
 }
 
 #[test]

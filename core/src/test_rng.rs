@@ -1,5 +1,6 @@
-//! The unit tests' random numbers: splitmix64, one stream for every test that draws random
-//! boxes or shapes (the host crate's `src/rng.rs` is the same generator for random models).
+//! The unit tests' random points and boxes (`grid/neighbors.rs`, `post/iou.rs`, `post/nms.rs`):
+//! splitmix64, the generator the host crate's `src/rng.rs` uses for random models. The conv
+//! suite's maps and weights come from its own `suite::uniform`.
 
 /// splitmix64 from a seed.
 pub(crate) struct Rng(pub(crate) u64);
@@ -16,7 +17,7 @@ impl Rng {
 
     /// Uniform in `[0, 1)` at the precision of `F` (f32 or f64: 24 or 53 random bits).
     pub(crate) fn unit<F: Unit>(&mut self) -> F {
-        F::from_bits(self.next_u64())
+        F::from_high_bits(self.next_u64())
     }
 
     /// Uniform in `[lo, hi)`.
@@ -34,13 +35,13 @@ impl Rng {
 /// A float [`Rng`] draws.
 pub(crate) trait Unit: Copy {
     /// `[0, 1)` from the high bits of `bits`.
-    fn from_bits(bits: u64) -> Self;
+    fn from_high_bits(bits: u64) -> Self;
     /// `self + (hi − self) · u`.
     fn lerp(self, hi: Self, u: Self) -> Self;
 }
 
 impl Unit for f32 {
-    fn from_bits(bits: u64) -> f32 {
+    fn from_high_bits(bits: u64) -> f32 {
         (bits >> 40) as f32 / (1u32 << 24) as f32
     }
     fn lerp(self, hi: f32, u: f32) -> f32 {
@@ -49,7 +50,7 @@ impl Unit for f32 {
 }
 
 impl Unit for f64 {
-    fn from_bits(bits: u64) -> f64 {
+    fn from_high_bits(bits: u64) -> f64 {
         (bits >> 11) as f64 / (1u64 << 53) as f64
     }
     fn lerp(self, hi: f64, u: f64) -> f64 {

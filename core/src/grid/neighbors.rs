@@ -157,8 +157,31 @@ impl<'b> RadiusIndex<'b> {
 mod tests {
     extern crate std;
     use super::*;
+    use crate::test_rng::Rng;
     use std::vec;
     use std::vec::Vec;
+
+    /// An index's buffers for `n` points and a cell table of `slots`, owned.
+    struct Owned {
+        keys: Vec<u64>,
+        vals: Vec<u32>,
+        start: Vec<u32>,
+        fill: Vec<u32>,
+        bucket: Vec<u32>,
+        order: Vec<u32>,
+    }
+
+    impl Owned {
+        fn new(slots: usize, n: usize) -> Self {
+            let (keys, vals) = (vec![0; slots], vec![0; slots]);
+            Owned { keys, vals, start: vec![0; n + 1], fill: vec![0; n], bucket: vec![0; n], order: vec![0; n] }
+        }
+
+        fn build(&mut self, pos: &[f32], n: usize, origin: [f32; 2], radius: f32) -> RadiusIndex<'_> {
+            let Owned { keys, vals, start, fill, bucket, order } = self;
+            RadiusIndex::build(IndexBuffers { keys, vals, start, fill, bucket, order }, pos, n, origin, radius)
+        }
+    }
 
     fn brute(pos: &[f32], q: [f32; 2], r: f32, cap: usize) -> Vec<u32> {
         let mut v: Vec<(u32, u32)> = pos
@@ -179,13 +202,7 @@ mod tests {
 
     #[test]
     fn matches_brute_force_with_cap_and_ties() {
-        let mut s = 0x1234_5678_u64;
-        let mut rnd = || {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            (s >> 40) as f32 / (1u64 << 24) as f32
-        };
+        let mut rng = Rng(0x1234_5678);
         for trial in 0..40 {
             let n = 50 + trial * 7;
             let mut pos = Vec::new();
@@ -196,32 +213,14 @@ mod tests {
                     pos.push(a);
                     pos.push(b);
                 } else {
-                    pos.push(rnd() * 20.0 - 10.0);
-                    pos.push(rnd() * 20.0 - 10.0);
+                    pos.push(rng.range(-10.0, 10.0));
+                    pos.push(rng.range(-10.0, 10.0));
                 }
             }
             let r = 0.5 + (trial % 5) as f32;
             let cap = 1 + trial % 9;
-            let mut keys = vec![0u64; 1024];
-            let mut vals = vec![0u32; 1024];
-            let mut start = vec![0u32; n + 1];
-            let mut fill = vec![0u32; n];
-            let mut bucket = vec![0u32; n];
-            let mut order = vec![0u32; n];
-            let idx = RadiusIndex::build(
-                IndexBuffers {
-                    keys: &mut keys,
-                    vals: &mut vals,
-                    start: &mut start,
-                    fill: &mut fill,
-                    bucket: &mut bucket,
-                    order: &mut order,
-                },
-                &pos,
-                n,
-                [-10.0, -10.0],
-                r,
-            );
+            let mut bufs = Owned::new(1024, n);
+            let idx = bufs.build(&pos, n, [-10.0, -10.0], r);
             let mut cand = vec![0u64; n];
             let mut out = vec![0u32; cap];
             for qi in 0..n {
@@ -235,16 +234,10 @@ mod tests {
         }
     }
 
-    fn build_with_table(keys: &mut [u64], vals: &mut [u32], pos: &[f32], n: usize) -> (usize, bool) {
-        let (mut start, mut fill, mut bucket, mut order) =
-            (vec![0u32; n + 1], vec![0u32; n], vec![0u32; n], vec![0u32; n]);
-        let idx = RadiusIndex::build(
-            IndexBuffers { keys, vals, start: &mut start, fill: &mut fill, bucket: &mut bucket, order: &mut order },
-            pos,
-            n,
-            [0.0, 0.0],
-            1.0,
-        );
+    /// The query at (0.5, 0.5) of an index over `pos` whose cell table has `slots` slots.
+    fn build_with_table(slots: usize, pos: &[f32], n: usize) -> (usize, bool) {
+        let mut bufs = Owned::new(slots, n);
+        let idx = bufs.build(pos, n, [0.0, 0.0], 1.0);
         let (mut cand, mut out) = (vec![0u64; n], vec![0u32; n]);
         idx.query(pos, [0.5, 0.5], &mut cand, &mut out)
     }
@@ -257,13 +250,13 @@ mod tests {
     #[test]
     #[should_panic(expected = "RadiusIndex::build: the cell table is full")]
     fn a_full_table_fires_the_debug_assert() {
-        build_with_table(&mut [0; 2], &mut [0; 2], &THREE_CELLS, 3);
+        build_with_table(2, &THREE_CELLS, 3);
     }
 
     #[cfg(not(debug_assertions))]
     #[test]
     fn a_full_table_drops_the_point_in_release() {
         // The point of the first cell is still found; the one left out of the table is not.
-        assert_eq!(build_with_table(&mut [0; 2], &mut [0; 2], &THREE_CELLS, 3), (1, false));
+        assert_eq!(build_with_table(2, &THREE_CELLS, 3), (1, false));
     }
 }
