@@ -62,14 +62,16 @@ def build_anchors(cfg: Config, scale: int, pos: torch.Tensor) -> Anchors:
 
 
 def radius_neighbors(q: torch.Tensor, pos: torch.Tensor, radius: float, cap: int,
-                     chunk: int = 4096) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+                     budget: int = 1 << 15) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Neighbours of every query within `radius` (`|x_i - q|^2 <= radius^2` in f32), at most
     `cap` of them: the nearest, ties by lower index (neighbors.rs). Returns `idx [Q, M]`
     (padded with 0), `mask [Q, M]` (bool) and `truncated [Q]` (bool), M = cap.
 
-    Only the points whose x is within the radius (plus a margin) of the query's are candidates:
-    the points sorted by x, each query reads one window of them; the test and the order are the
-    same as over all points (issue 14: a faster training step)."""
+    Only the points in the 3 x 3 square cells (side a little over the radius) around the query's
+    cell are candidates: the points sorted by cell, each query reads three runs of them (one per
+    column of cells); the test and the order are the same as over all points (issue 14: a
+    faster training step). Queries go in order of their candidate count, in chunks of at most
+    `budget` (query, candidate) pairs, so that a chunk pads little."""
     nq, n = q.shape[0], pos.shape[0]
     m = max(cap, 1)
     dev = q.device
@@ -79,34 +81,73 @@ def radius_neighbors(q: torch.Tensor, pos: torch.Tensor, radius: float, cap: int
     trunc_out = torch.zeros(nq, dtype=torch.bool, device=dev)
     if n == 0 or nq == 0:
         return idx_out, mask_out, trunc_out
-    xs, by_x = torch.sort(pos[:, 0])
-    reach = radius * (1.0 + 1e-5) + 1e-5  # wider than the f32 test: the test decides
-    for s in range(0, nq, chunk):
-        qq = q[s:s + chunk]
-        lo = torch.searchsorted(xs, qq[:, 0] - reach)
-        hi = torch.searchsorted(xs, qq[:, 0] + reach, right=True)
-        width = max(int((hi - lo).max()), 1)
-        slot = lo[:, None] + torch.arange(width, device=dev)
-        in_window = slot < hi[:, None]
-        cand = by_x[slot.clamp(max=n - 1)]  # [q, width] point indices
-        ex = pos[cand, 0] - qq[:, 0, None]
-        ey = pos[cand, 1] - qq[:, 1, None]
+    lo, width, order = cell_runs(q, pos, radius * (1.0 + 1e-5) + 1e-5)
+    total = width.sum(1)
+    by_count = torch.argsort(total)
+    px, py = pos[:, 0].contiguous(), pos[:, 1].contiguous()
+    s = 0
+    while s < nq:
+        # As many queries (fewest candidates first) as fit the budget at the chunk's widest.
+        ends = total[by_count[s:]].clamp(min=1)
+        rows_fit = budget // ends  # a query at position j fits if the chunk is <= rows_fit[j]
+        k = int(((torch.arange(1, ends.shape[0] + 1, device=dev) <= rows_fit).cumprod(0)).sum())
+        k = max(k, 1)
+        rows = by_count[s:s + k]
+        s += k
+        cand, in_runs = candidates(lo[rows], width[rows], order)
+        qq = q[rows]
+        ex = px[cand] - qq[:, 0, None]
+        ey = py[cand] - qq[:, 1, None]
         d2 = ex * ex + ey * ey
-        inside = (d2 <= r2) & in_window
+        inside = (d2 <= r2) & in_runs
         # The nearest m by (distance, index): the bits of a non-negative f32 order as the value
         # does, so the key (bits << 32 | index) is unique and a top-k of it is a stable sort's
-        # first m (outside the radius: +inf, last).
-        d2 = torch.where(inside, d2, torch.full_like(d2, float("inf")))
+        # first m (outside the radius: the largest key, last).
         key = (d2.view(torch.int32).to(torch.int64) << 32) | cand
         key = torch.where(inside, key, torch.full_like(key, torch.iinfo(torch.int64).max))
-        take = min(m, width)
+        take = min(m, cand.shape[1])
         top = torch.topk(key, take, dim=1, largest=False, sorted=True).indices
         ok = torch.gather(inside, 1, top)
-        order = torch.gather(cand, 1, top)
-        idx_out[s:s + chunk, :take] = torch.where(ok, order, torch.zeros_like(order))
-        mask_out[s:s + chunk, :take] = ok
-        trunc_out[s:s + chunk] = inside.sum(1) > cap
+        nearest = torch.gather(cand, 1, top)
+        idx_out[rows, :take] = torch.where(ok, nearest, torch.zeros_like(nearest))
+        mask_out[rows, :take] = ok
+        trunc_out[rows] = inside.sum(1) > cap
     return idx_out, mask_out, trunc_out
+
+
+def cell_runs(q: torch.Tensor, pos: torch.Tensor, side: float):
+    """The points bucketed in square cells of `side` (float64 coordinates, so that every point
+    within `side` of a query lies in the 3 x 3 cells around the query's): `(lo [Q, 3], width
+    [Q, 3], order [n])`, where the points `order[lo[:, c] : lo[:, c] + width[:, c]]` are those of
+    column `c` (query column - 1, 0, + 1) of the query's three rows of cells."""
+    both = torch.cat([q, pos]).to(torch.float64)
+    origin = both.min(0).values
+    cell = torch.floor((both - origin) / side).to(torch.int64)
+    cell[:, 1] += 1  # rows from 1: a query's row - 1 stays in its column
+    height = int(cell[:, 1].max()) + 2
+    key = cell[:, 0] * height + cell[:, 1]
+    qkey, pkey = key[:q.shape[0]], key[q.shape[0]:]
+    sorted_key, order = torch.sort(pkey, stable=True)
+    cols = torch.tensor([-height, 0, height], dtype=torch.int64, device=q.device)
+    first = qkey[:, None] + cols - 1
+    last = qkey[:, None] + cols + 1
+    lo = torch.searchsorted(sorted_key, first)
+    hi = torch.searchsorted(sorted_key, last, right=True)
+    return lo, hi - lo, order
+
+
+def candidates(lo: torch.Tensor, width: torch.Tensor, order: torch.Tensor):
+    """Each query's three runs side by side: `(cand [Q, W], in_runs [Q, W])`, point indices
+    padded to the widest query's `W` (padding: in_runs False)."""
+    total = width.sum(1)
+    w = max(int(total.max()), 1)
+    j = torch.arange(w, device=lo.device)[None, :]
+    end0 = width[:, 0:1]
+    end1 = end0 + width[:, 1:2]
+    slot = torch.where(j < end0, lo[:, 0:1] + j,
+                       torch.where(j < end1, lo[:, 1:2] + (j - end0), lo[:, 2:3] + (j - end1)))
+    cand = order[slot.clamp(min=0, max=order.shape[0] - 1)]
+    return cand, j < total[:, None]
 
 
 def batched_neighbors(queries: list, points: list, radius: float, cap: int):

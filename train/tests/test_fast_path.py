@@ -1,5 +1,5 @@
 """The faster training step (issue 14) computes what the plain forms do: the anchor-only stem
-backward, the sparse KPConv sums and the windowed neighbour search, each against the dense
+backward, the sparse KPConv sums and the bucketed neighbour search, each against the dense
 form written out here."""
 
 import torch
@@ -58,19 +58,23 @@ def test_sparse_kpconv_equals_the_dense_sum():
         assert rel(a, d) < 1e-5
 
 
-def test_windowed_neighbours_equal_a_stable_sort_over_all_points():
+def test_bucketed_neighbours_equal_a_stable_sort_over_all_points():
     torch.manual_seed(2)
-    for trial in range(30):
+    for trial in range(40):
         n = int(torch.randint(1, 600, (1,)))
-        pos = (torch.rand(n, 2) * 30).round() / 2  # many exact ties
-        q = torch.cat([pos[torch.randint(0, n, (50,))], torch.rand(20, 2) * 30])
+        pos = (torch.rand(n, 2) * 30).round() / 2 - 10  # many exact ties, negative coordinates
+        # Queries on points, anywhere, and outside the points' box.
+        q = torch.cat([pos[torch.randint(0, n, (50,))], torch.rand(20, 2) * 30 - 10, torch.rand(5, 2) * 80 - 40])
         cap = [1, 5, 64][trial % 3]
-        idx, mask, trunc = radius_neighbors(q, pos, 2.5, cap)
+        radius = [2.5, 0.5, 20.0, 1.0][trial % 4]
+        budget = [1 << 21, 300, 1][trial % 3]  # one chunk, several, one query a chunk
+        idx, mask, trunc = radius_neighbors(q, pos, radius, cap, budget=budget)
         d2 = (pos[None, :, 0] - q[:, 0, None]) ** 2 + (pos[None, :, 1] - q[:, 1, None]) ** 2
-        inside = d2 <= torch.tensor(2.5, dtype=torch.float32) ** 2
+        inside = d2 <= torch.tensor(radius, dtype=torch.float32) ** 2
         d2 = torch.where(inside, d2, torch.full_like(d2, float("inf")))
         order = torch.sort(d2, dim=1, stable=True).indices
         for i in range(q.shape[0]):
             want = order[i][inside[i][order[i]]][:cap]
             assert torch.equal(idx[i][mask[i]], want), (trial, i)
+            assert not idx[i][~mask[i]].any()
             assert bool(trunc[i]) == (int(inside[i].sum()) > cap)
