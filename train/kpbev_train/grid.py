@@ -62,7 +62,7 @@ def build_anchors(cfg: Config, scale: int, pos: torch.Tensor) -> Anchors:
 
 
 def radius_neighbors(q: torch.Tensor, pos: torch.Tensor, radius: float, cap: int,
-                     budget: int = 1 << 15) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+                     budget: int | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Neighbours of every query within `radius` (`|x_i - q|^2 <= radius^2` in f32), at most
     `cap` of them: the nearest, ties by lower index (neighbors.rs). Returns `idx [Q, M]`
     (padded with 0), `mask [Q, M]` (bool) and `truncated [Q]` (bool), M = cap.
@@ -71,7 +71,8 @@ def radius_neighbors(q: torch.Tensor, pos: torch.Tensor, radius: float, cap: int
     cell are candidates: the points sorted by cell, each query reads three runs of them (one per
     column of cells); the test and the order are the same as over all points (issue 14: a
     faster training step). Queries go in order of their candidate count, in chunks of at most
-    `budget` (query, candidate) pairs, so that a chunk pads little."""
+    `budget` (query, candidate) pairs, so that a chunk pads little (default: 2^15 on the CPU,
+    where that was fastest, 2^22 on a GPU, where each chunk costs some thirty kernel launches)."""
     nq, n = q.shape[0], pos.shape[0]
     m = max(cap, 1)
     dev = q.device
@@ -81,6 +82,8 @@ def radius_neighbors(q: torch.Tensor, pos: torch.Tensor, radius: float, cap: int
     trunc_out = torch.zeros(nq, dtype=torch.bool, device=dev)
     if n == 0 or nq == 0:
         return idx_out, mask_out, trunc_out
+    if budget is None:
+        budget = 1 << 15 if dev.type == "cpu" else 1 << 22
     lo, width, order = cell_runs(q, pos, radius * (1.0 + 1e-5) + 1e-5)
     total = width.sum(1)
     by_count = torch.argsort(total)
