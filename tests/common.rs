@@ -100,8 +100,13 @@ pub struct IndexBufs {
 }
 
 impl IndexBufs {
+    /// The arena's cell table (`slots_for(n)` slots).
     pub fn new(n: usize) -> Self {
-        let slots = slots_for(n);
+        Self::with_slots(slots_for(n), n)
+    }
+
+    /// A cell table of `slots` slots (fewer than `slots_for(n)`: the full-table tests).
+    pub fn with_slots(slots: usize, n: usize) -> Self {
         IndexBufs {
             keys: vec![0; slots],
             vals: vec![0; slots],

@@ -21,6 +21,7 @@ mod golden_parity;
 mod gpu_backend;
 mod hand_cases;
 mod model_format;
+mod neighbors;
 mod nuscenes_reader;
 mod properties;
 mod sim;

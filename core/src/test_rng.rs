@@ -1,4 +1,4 @@
-//! The unit tests' random points and boxes (`grid/neighbors.rs`, `post/iou.rs`, `post/nms.rs`):
+//! The unit tests' random boxes (`post/iou.rs`, `post/nms.rs`):
 //! splitmix64, the generator the host crate's `src/rng.rs` uses for random models. The conv
 //! suite's maps and weights come from its own `suite::uniform`.
 
