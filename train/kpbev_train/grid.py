@@ -72,7 +72,8 @@ def radius_neighbors(q: torch.Tensor, pos: torch.Tensor, radius: float, cap: int
     column of cells); the test and the order are the same as over all points (issue 14: a
     faster training step). Queries go in order of their candidate count, in chunks of at most
     `budget` (query, candidate) pairs, so that a chunk pads little (default: 2^15 on the CPU,
-    where that was fastest, 2^22 on a GPU, where each chunk costs some thirty kernel launches)."""
+    the fastest of 2^13–2^21 here; 2^22 on a GPU, where each chunk costs some thirty kernel
+    launches)."""
     nq, n = q.shape[0], pos.shape[0]
     m = max(cap, 1)
     dev = q.device
@@ -90,11 +91,10 @@ def radius_neighbors(q: torch.Tensor, pos: torch.Tensor, radius: float, cap: int
     px, py = pos[:, 0].contiguous(), pos[:, 1].contiguous()
     s = 0
     while s < nq:
-        # As many queries (fewest candidates first) as fit the budget at the chunk's widest.
-        ends = total[by_count[s:]].clamp(min=1)
-        rows_fit = budget // ends  # a query at position j fits if the chunk is <= rows_fit[j]
-        k = int(((torch.arange(1, ends.shape[0] + 1, device=dev) <= rows_fit).cumprod(0)).sum())
-        k = max(k, 1)
+        # As many queries (fewest candidates first) as fit the budget at the chunk's widest,
+        # its last: k rows fit while k * widths[k - 1] <= budget, which grows with k.
+        widths = total[by_count[s:]].clamp(min=1)
+        k = max(int((torch.arange(1, widths.shape[0] + 1, device=dev) * widths <= budget).sum()), 1)
         rows = by_count[s:s + k]
         s += k
         cand, in_runs = candidates(lo[rows], width[rows], order)
