@@ -9,7 +9,12 @@ Only finished runs count (`summary.json`: `epochs_done == epochs`) and only thos
 schedule asked for, so that a 12-epoch run is never set against a 60-epoch one. The spread is
 the sample standard deviation over seeds (none for one seed) and the seeds' range; a
 comparison says whether the two presets' seed ranges overlap, nothing stronger (three seeds
-support no significance test). Prints markdown (for `models/README.md`)."""
+support no significance test).
+
+The best epoch is picked on the same val frames it is scored on, so its AP is the maximum of
+a noisy curve and reads high. Beside it each table gives the mean of the last `LAST` epochs'
+val AP, which picks nothing (the one-cycle schedule has annealed by then); runs whose curve was
+not recorded (`val.csv`) have no such value. Prints markdown (for `models/README.md`)."""
 
 from __future__ import annotations
 
@@ -19,15 +24,28 @@ import statistics
 from pathlib import Path
 
 from .config import PRESETS
-from .record import LIVE, RECORDS, run_dirs
+from .record import LIVE, RECORDS, run_dirs, val_curve
 
 #: The renderers whose single- and multi-scale presets are compared (SPEC 10 names).
 RENDERERS = ("pointpillars", "kppillars", "kpbev", "kppillarsbev")
+#: How many final epochs the selection-free statistic averages.
+LAST = 5
+
+
+def last_epochs(curve: list[dict], epochs: int, n: int = LAST) -> dict | None:
+    """`{"ap4", "map"}`: the mean car AP 4 m and mAP of epochs `epochs - n` .. `epochs - 1` of a
+    val curve (`record.val_curve`); None unless the curve holds each of them."""
+    rows = {int(r["epoch"]): r for r in curve}
+    last = [rows.get(e) for e in range(epochs - n, epochs)]
+    if n < 1 or epochs < n or any(r is None for r in last):
+        return None
+    return {"ap4": statistics.fmean(r["ap4.0"] for r in last), "map": statistics.fmean(r["map"] for r in last)}
 
 
 def finished_runs(roots: list[Path], epochs: int) -> dict[str, dict[int, dict]]:
     """`{preset: {seed: best.json}}` of the finished runs of `epochs` epochs in the run folders
-    and records under `roots` (`record.run_dirs`: the first root holding a run wins)."""
+    and records under `roots` (`record.run_dirs`: the first root holding a run wins); each
+    `best.json` with `"last"` added: `last_epochs` of the run's curve (None without one)."""
     out: dict[str, dict[int, dict]] = {}
     for preset, seeds in run_dirs(roots).items():
         for seed, d in seeds.items():
@@ -38,7 +56,7 @@ def finished_runs(roots: list[Path], epochs: int) -> dict[str, dict[int, dict]]:
                 continue
             if summary.get("epochs") != epochs or summary.get("epochs_done") != epochs:
                 continue
-            out.setdefault(preset, {})[seed] = best
+            out.setdefault(preset, {})[seed] = {**best, "last": last_epochs(val_curve(d), epochs)}
     return out
 
 
@@ -54,7 +72,9 @@ def stats(values: list[float]) -> dict:
 
 
 def summarise(runs: dict[str, dict[int, dict]]) -> dict[str, dict]:
-    """Per preset: its seeds and the stats of their best AP 4 m and mAP."""
+    """Per preset: its seeds and the stats of their best AP 4 m and mAP; and, where some seeds
+    have a curve, those seeds (`last_seeds`) and the stats of their last-epochs means
+    (`last_ap4`, `last_map`)."""
     out = {}
     for preset in PRESETS:
         seeds = runs.get(preset)
@@ -65,15 +85,21 @@ def summarise(runs: dict[str, dict[int, dict]]) -> dict[str, dict]:
             "ap4": stats([seeds[s]["ap"]["4.0"] for s in sorted(seeds)]),
             "map": stats([seeds[s]["map"] for s in sorted(seeds)]),
         }
+        curved = [s for s in sorted(seeds) if seeds[s].get("last")]
+        if curved:
+            out[preset]["last_seeds"] = curved
+            out[preset]["last_ap4"] = stats([seeds[s]["last"]["ap4"] for s in curved])
+            out[preset]["last_map"] = stats([seeds[s]["last"]["map"] for s in curved])
     return out
 
 
-def compare(summary: dict[str, dict], a: str, b: str) -> dict | None:
-    """`a` against `b` on mAP: the difference of means and whether their seed ranges overlap;
-    None where either has no finished run."""
-    if a not in summary or b not in summary:
+def compare(summary: dict[str, dict], a: str, b: str, key: str = "map") -> dict | None:
+    """`a` against `b` on the statistic `key` (`map`: the best epochs', `last_map`: the last
+    epochs' means): the difference of means and whether their seed ranges overlap; None where
+    either preset lacks it."""
+    if key not in summary.get(a, {}) or key not in summary.get(b, {}):
         return None
-    x, y = summary[a]["map"], summary[b]["map"]
+    x, y = summary[a][key], summary[b][key]
     return {
         "a": a,
         "b": b,
@@ -83,12 +109,12 @@ def compare(summary: dict[str, dict], a: str, b: str) -> dict | None:
     }
 
 
-def comparisons(summary: dict[str, dict]) -> list[tuple[str, dict | None]]:
-    """The paper's comparisons, in its order: each renderer's multi- against single-scale, then
-    kpbev-ss against pointpillars-ss."""
-    out = [(f"{r}: multi- vs single-scale", compare(summary, f"{r}-ms", f"{r}-ss")) for r in RENDERERS]
-    out.append(("kpbev-ss vs pointpillars-ss", compare(summary, "kpbev-ss", "pointpillars-ss")))
-    return out
+def comparisons(summary: dict[str, dict], key: str = "map") -> list[tuple[str, dict | None]]:
+    """The paper's comparisons on `key`, in its order: each renderer's multi- against
+    single-scale, then kpbev-ss against pointpillars-ss."""
+    pairs = [(f"{r}: multi- vs single-scale", f"{r}-ms", f"{r}-ss") for r in RENDERERS]
+    pairs.append(("kpbev-ss vs pointpillars-ss", "kpbev-ss", "pointpillars-ss"))
+    return [(name, compare(summary, a, b, key)) for name, a, b in pairs]
 
 
 def fmt(s: dict) -> str:
@@ -98,27 +124,46 @@ def fmt(s: dict) -> str:
     return f"{s['mean']:.4f} ± {s['std']:.4f} [{s['min']:.4f}–{s['max']:.4f}]"
 
 
+def comparison_cells(c: dict | None) -> str:
+    """`difference | seed ranges | seeds` of one comparison, blank cells where not measured."""
+    if c is None:
+        return "– | |"
+    ranges = "one seed each" if c["seeds"] == (1, 1) else "overlap" if c["overlap"] else "apart"
+    return f"{c['diff']:+.4f} | {ranges} | {c['seeds'][0]} / {c['seeds'][1]}"
+
+
+def highest(summary: dict[str, dict], key: str) -> str | None:
+    """The preset with the highest mean of `key`, with its stats; None where none has it."""
+    having = [p for p in summary if key in summary[p]]
+    if not having:
+        return None
+    best = max(having, key=lambda p: summary[p][key]["mean"])
+    return f"{best} ({fmt(summary[best][key])})"
+
+
 def report(summary: dict[str, dict], epochs: int) -> str:
-    """The markdown tables: per preset, then the comparisons and the best preset."""
+    """The markdown tables: per preset, then the comparisons and the best preset, each for the
+    best epoch and for the mean of the last `LAST` epochs."""
     lines = [
-        f"Finished {epochs}-epoch runs, best val epoch per seed (car AP by the Rust core, frames 320–399):",
+        f"Finished {epochs}-epoch runs (car AP by the Rust core, frames 320–399): the best val epoch"
+        f" per seed, and the mean of each seed's last {LAST} epochs (seeds with a recorded curve):",
         "",
-        "| preset | seeds | car AP 4 m | mAP |",
-        "|---|---|---|---|",
+        f"| preset | seeds | best: car AP 4 m | best: mAP | last {LAST}: seeds | last {LAST}: car AP 4 m | last {LAST}: mAP |",
+        "|---|---|---|---|---|---|---|",
     ]
     for preset, s in summary.items():
-        lines.append(f"| {preset} | {', '.join(map(str, s['seeds']))} | {fmt(s['ap4'])} | {fmt(s['map'])} |")
-    lines += ["", "| comparison (mAP) | difference of means | seed ranges | seeds |", "|---|---|---|---|"]
-    for name, c in comparisons(summary):
-        if c is None:
-            lines.append(f"| {name} | not measured (a preset has no finished run) | | |")
-            continue
-        ranges = "overlap" if c["overlap"] else "apart"
-        lines.append(f"| {name} | {c['diff']:+.4f} | {ranges} | {c['seeds'][0]} / {c['seeds'][1]} |")
+        last = (f"{', '.join(map(str, s['last_seeds']))} | {fmt(s['last_ap4'])} | {fmt(s['last_map'])}"
+                if "last_seeds" in s else "– | |")
+        lines.append(f"| {preset} | {', '.join(map(str, s['seeds']))} | {fmt(s['ap4'])} | {fmt(s['map'])} | {last} |")
+    lines += ["", f"| comparison (mAP) | best: difference of means | seed ranges | seeds "
+                  f"| last {LAST}: difference of means | seed ranges | seeds |", "|---|---|---|---|---|---|---|"]
+    for (name, c), (_, c_last) in zip(comparisons(summary, "map"), comparisons(summary, "last_map")):
+        lines.append(f"| {name} | {comparison_cells(c)} | {comparison_cells(c_last)} |")
     if summary:
-        best = max(summary, key=lambda p: summary[p]["map"]["mean"])
         missing = [p for p in PRESETS if p not in summary]
-        lines += ["", f"Highest mean mAP of the finished presets: {best} ({fmt(summary[best]['map'])})"
+        last = highest(summary, "last_map")
+        lines += ["", f"Highest mean mAP of the finished presets: {highest(summary, 'map')} (best epochs)"
+                  + (f", {last} (last {LAST} epochs)" if last else "")
                   + (f"; not finished: {', '.join(missing)}" if missing else "") + "."]
     return "\n".join(lines)
 
@@ -133,8 +178,9 @@ def main(argv: list[str] | None = None) -> None:
     summary = summarise(finished_runs(args.runs, args.epochs))
     print(report(summary, args.epochs))
     if args.json:
-        args.json.write_text(json.dumps({"epochs": args.epochs, "presets": summary,
-                                         "comparisons": dict(comparisons(summary))}, indent=1))
+        args.json.write_text(json.dumps({"epochs": args.epochs, "last": LAST, "presets": summary,
+                                         "comparisons": dict(comparisons(summary, "map")),
+                                         "comparisons_last": dict(comparisons(summary, "last_map"))}, indent=1))
 
 
 if __name__ == "__main__":

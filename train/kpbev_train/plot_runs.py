@@ -12,12 +12,11 @@ existed) is drawn in the summary as its best epoch's point."""
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 from pathlib import Path
 
 from .config import PRESETS
-from .record import LIVE, RECORDS, epoch_losses, run_dirs
+from .record import LIVE, RECORDS, epoch_losses, run_dirs, val_curve
 
 THRESHOLDS = ("0.5", "1.0", "2.0", "4.0")
 
@@ -25,12 +24,7 @@ THRESHOLDS = ("0.5", "1.0", "2.0", "4.0")
 def read_run(run: Path) -> dict:
     """`{"loss": {epoch: mean train loss}, "val": [{epoch, ap0.5, ..., map}]}` of one run folder
     or record."""
-    val = {}
-    if (run / "val.csv").exists():
-        with open(run / "val.csv") as f:
-            for r in csv.DictReader(f):
-                val[int(r["epoch"])] = {k: float(v) for k, v in r.items()}
-    return {"loss": epoch_losses(run), "val": [val[e] for e in sorted(val)]}
+    return {"loss": epoch_losses(run), "val": val_curve(run)}
 
 
 def best_map(run: dict) -> float:

@@ -54,6 +54,18 @@ def epoch_losses(run: Path) -> dict[int, float]:
     return {e: sum(v) / len(v) for e, v in sorted(per_epoch.items())}
 
 
+def val_curve(run: Path) -> list[dict]:
+    """The val rows of a run folder or record (`val.csv`: epoch, epoch_s, val loss, car AP at
+    0.5 / 1 / 2 / 4 m, mAP, predictions), one per epoch in epoch order (a resumed run's repeated
+    epoch: its last row); empty when the run has no `val.csv` (a record rebuilt from a card)."""
+    rows = {}
+    if (run / "val.csv").exists():
+        with open(run / "val.csv") as f:
+            for r in csv.DictReader(f):
+                rows[int(r["epoch"])] = {k: float(v) for k, v in r.items()}
+    return [rows[e] for e in sorted(rows)]
+
+
 def write(run: Path, records: Path = RECORDS) -> Path:
     """Writes (or replaces) the record of run folder `run` under `records`; returns its folder.
     Raises `FileNotFoundError` when the run lacks `summary.json`, `best.json` or `val.csv`

@@ -7,12 +7,18 @@ import math
 from kpbev_train.compare_runs import comparisons, finished_runs, main, summarise
 
 
-def run(root, name, epochs, done, ap4, m):
+VAL = "epoch,epoch_s,val_loss,ap0.5,ap1.0,ap2.0,ap4.0,map,num_pred\n"
+
+
+def run(root, name, epochs, done, ap4, m, curve=None):
+    """A run folder; `curve`: `{epoch: (ap4, map)}` written as its `val.csv`."""
     d = root / name
     d.mkdir()
     (d / "summary.json").write_text(json.dumps({"epochs": epochs, "epochs_done": done}))
     (d / "best.json").write_text(json.dumps({"epoch": done - 1, "map": m,
                                              "ap": {"0.5": 0.0, "1.0": 0.0, "2.0": 0.0, "4.0": ap4}}))
+    if curve is not None:
+        (d / "val.csv").write_text(VAL + "".join(f"{e},60.0,4.0,0,0,0,{a},{v},10\n" for e, (a, v) in curve.items()))
 
 
 def test_finished_runs_of_one_schedule_give_means_spreads_and_comparisons(tmp_path, capsys):
@@ -45,5 +51,42 @@ def test_finished_runs_of_one_schedule_give_means_spreads_and_comparisons(tmp_pa
     out = capsys.readouterr().out
     assert "| kpbev-ms | 0, 1, 2 | 0.4200 ± 0.0200 [0.4000–0.4400] | 0.2200 ± 0.0200 [0.2000–0.2400] |" in out
     assert "| kpbev-ss vs pointpillars-ss | -0.0700 | apart | 2 / 1 |" in out
-    assert "Highest mean mAP of the finished presets: pointpillars-ss (0.2600); not finished:" in out
+    assert "Highest mean mAP of the finished presets: pointpillars-ss (0.2600) (best epochs); not finished:" in out
     assert json.loads((tmp_path / "c.json").read_text())["epochs"] == 60
+    assert "| kpbev-ms | 0, 1, 2 | 0.4200 ± 0.0200 [0.4000–0.4400] | 0.2200 ± 0.0200 [0.2000–0.2400] | – | | |" in out
+
+
+def test_the_last_epochs_mean_picks_no_epoch(tmp_path, capsys):
+    # The best epoch (30) is far above the last five; their mean is what the table gives.
+    curve = {e: (0.30, 0.10) for e in range(55)} | {30: (0.90, 0.60)}
+    curve |= {55: (0.40, 0.20), 56: (0.42, 0.21), 57: (0.44, 0.22), 58: (0.46, 0.23), 59: (0.48, 0.24)}
+    run(tmp_path, "kpbev-ss-s0", 60, 60, 0.90, 0.60, curve)
+    run(tmp_path, "kpbev-ss-s1", 60, 60, 0.50, 0.30, {e: (0.50, 0.30) for e in range(60)})
+    run(tmp_path, "kpbev-ss-s2", 60, 60, 0.70, 0.40)  # no curve (a record rebuilt from a card)
+    gap = {e: (0.50, 0.30) for e in range(60) if e != 57}
+    run(tmp_path, "pointpillars-ss-s0", 60, 60, 0.50, 0.30, gap)  # an epoch missing: no mean
+    run(tmp_path, "pointpillars-ms-s0", 60, 60, 0.50, 0.30, {e: (0.52, 0.25) for e in range(60)})
+    run(tmp_path, "pointpillars-ss-s1", 60, 60, 0.50, 0.30, {e: (0.44, 0.22) for e in range(60)})
+
+    runs = finished_runs([tmp_path], 60)
+    last = runs["kpbev-ss"][0]["last"]
+    assert math.isclose(last["ap4"], 0.44) and math.isclose(last["map"], 0.22)
+    assert runs["kpbev-ss"][2]["last"] is None and runs["pointpillars-ss"][0]["last"] is None
+    s = summarise(runs)
+    assert s["kpbev-ss"]["last_seeds"] == [0, 1] and s["kpbev-ss"]["seeds"] == [0, 1, 2]
+    assert math.isclose(s["kpbev-ss"]["last_map"]["mean"], 0.26)
+    assert math.isclose(s["kpbev-ss"]["map"]["mean"], (0.60 + 0.30 + 0.40) / 3)
+    assert s["pointpillars-ss"]["last_seeds"] == [1]
+
+    c = dict(comparisons(s, "last_map"))
+    assert math.isclose(c["kpbev-ss vs pointpillars-ss"]["diff"], 0.26 - 0.22)
+    assert math.isclose(c["pointpillars: multi- vs single-scale"]["diff"], 0.25 - 0.22)
+    assert c["pointpillars: multi- vs single-scale"]["seeds"] == (1, 1)
+    assert c["kpbev: multi- vs single-scale"] is None
+
+    main(["--runs", str(tmp_path), "--epochs", "60"])
+    out = capsys.readouterr().out
+    assert "| kpbev-ss | 0, 1, 2 | 0.7000 ± 0.2000 [0.5000–0.9000] | 0.4333 ± 0.1528 [0.3000–0.6000] " \
+           "| 0, 1 | 0.4700 ± 0.0424 [0.4400–0.5000] | 0.2600 ± 0.0566 [0.2200–0.3000] |" in out
+    assert "| pointpillars: multi- vs single-scale | +0.0000 | overlap | 1 / 2 | +0.0300 | one seed each | 1 / 1 |" in out
+    assert "kpbev-ss (0.4333 ± 0.1528 [0.3000–0.6000]) (best epochs), kpbev-ss (0.2600 ± 0.0566 [0.2200–0.3000]) (last 5 epochs)" in out
