@@ -22,14 +22,20 @@ THRESHOLDS = ("0.5", "1.0", "2.0", "4.0")
 
 
 def read_run(run: Path) -> dict:
-    """`{"loss": {epoch: mean train loss}, "val": [{epoch, ap0.5, ..., map}]}` of one run folder
-    or record."""
-    return {"loss": epoch_losses(run), "val": val_curve(run)}
+    """`{"loss": {epoch: mean train loss}, "val": [{epoch, ap0.5, ..., map}], "epochs": the
+    schedule's length}` of one run folder or record."""
+    epochs = json.loads((run / "summary.json").read_text()).get("epochs") if (run / "summary.json").exists() else None
+    return {"loss": epoch_losses(run), "val": val_curve(run), "epochs": epochs}
 
 
 def best_map(run: dict) -> float:
     """The highest val car mAP of a run's epochs."""
     return max(v["map"] for v in run["val"])
+
+
+def seed_label(seed: int, run: dict) -> str:
+    """`seed S, N epochs`: a legend names each curve's schedule, which differs between runs."""
+    return f"seed {seed}, {run['epochs']} epochs" if run.get("epochs") else f"seed {seed}"
 
 
 def plot_preset(plt, name: str, curves: dict, path: Path) -> int:
@@ -40,7 +46,7 @@ def plot_preset(plt, name: str, curves: dict, path: Path) -> int:
     fig, (ax_l, ax_v) = plt.subplots(1, 2, figsize=(11, 4), dpi=100)
     for i, (seed, r) in enumerate(sorted(curves.items())):
         ls = styles[i % len(styles)]
-        ax_l.plot(list(r["loss"]), list(r["loss"].values()), ls, color="tab:purple", label=f"seed {seed}")
+        ax_l.plot(list(r["loss"]), list(r["loss"].values()), ls, color="tab:purple", label=seed_label(seed, r))
         ep = [v["epoch"] for v in r["val"]]
         for t in THRESHOLDS:
             ax_v.plot(ep, [v[f"ap{t}"] for v in r["val"]], ls, color=colours[t], label=f"AP {t} m" if i == 0 else None)
@@ -76,12 +82,13 @@ def main(argv=None) -> None:
         if curves:
             top = plot_preset(plt, name, curves, a.out / f"{name}.png")
             ax_s.plot([v["epoch"] for v in curves[top]["val"]], [v["map"] for v in curves[top]["val"]],
-                      label=f"{name} (seed {top}, best {best_map(curves[top]):.3f})")
+                      label=f"{name} ({seed_label(top, curves[top])}, best {best_map(curves[top]):.3f})")
         elif name in runs:
             # Only records without a curve: the best epoch of the best seed, as a point.
             seed, b = max(((s, json.loads((d / "best.json").read_text())) for s, d in runs[name].items()),
                           key=lambda sb: sb[1]["map"])
-            ax_s.plot([b["epoch"]], [b["map"]], "o", label=f"{name} (seed {seed}, best {b['map']:.3f}; curve lost)")
+            label = seed_label(seed, read_run(runs[name][seed]))
+            ax_s.plot([b["epoch"]], [b["map"]], "o", label=f"{name} ({label}, best {b['map']:.3f}; curve lost)")
     ax_s.set(title="Astyx val car mAP per epoch (compact backbone, Rust core)", xlabel="epoch", ylabel="car mAP")
     ax_s.grid(alpha=0.3)
     ax_s.legend(fontsize=8)
