@@ -24,7 +24,7 @@ import statistics
 from pathlib import Path
 
 from .config import PRESETS
-from .record import LIVE, RECORDS, run_dirs, val_curve
+from .record import LIVE, RECORDS, finished, run_dirs, val_curve
 
 #: The renderers whose single- and multi-scale presets are compared (SPEC 10 names).
 RENDERERS = ("pointpillars", "kppillars", "kpbev", "kppillarsbev")
@@ -44,20 +44,24 @@ def last_epochs(curve: list[dict], epochs: int, n: int = LAST) -> dict | None:
 
 def finished_runs(roots: list[Path], epochs: int) -> dict[str, dict[int, dict]]:
     """`{preset: {seed: best.json}}` of the finished runs of `epochs` epochs in the run folders
-    and records under `roots` (`record.run_dirs`: the first root holding a run wins); each
-    `best.json` with `"last"` added: `last_epochs` of the run's curve (None without one)."""
+    and records under `roots`, the first root that holds a finished one of a seed winning (a
+    live folder that is unfinished or of another schedule does not hide the seed's record);
+    each `best.json` with `"last"` added: `last_epochs` of the run's curve (None without one)."""
     out: dict[str, dict[int, dict]] = {}
-    for preset, seeds in run_dirs(roots).items():
-        for seed, d in seeds.items():
-            try:
-                summary = json.loads((d / "summary.json").read_text())
-                best = json.loads((d / "best.json").read_text())
-            except (OSError, ValueError):
-                continue
-            if summary.get("epochs") != epochs or summary.get("epochs_done") != epochs:
-                continue
-            out.setdefault(preset, {})[seed] = {**best, "last": last_epochs(val_curve(d), epochs)}
-    return out
+    for root in roots:
+        for preset, seeds in run_dirs([root]).items():
+            for seed, d in seeds.items():
+                if seed in out.get(preset, {}):
+                    continue
+                try:
+                    summary = json.loads((d / "summary.json").read_text())
+                    best = json.loads((d / "best.json").read_text())
+                except (OSError, ValueError):
+                    continue
+                if summary.get("epochs") != epochs or not finished(summary):
+                    continue
+                out.setdefault(preset, {})[seed] = {**best, "last": last_epochs(val_curve(d), epochs)}
+    return {p: dict(sorted(out[p].items())) for p in PRESETS if p in out}
 
 
 def stats(values: list[float]) -> dict:

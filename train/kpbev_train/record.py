@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import re
 import shutil
 from collections import defaultdict
@@ -66,11 +67,18 @@ def val_curve(run: Path) -> list[dict]:
     return [rows[e] for e in sorted(rows)]
 
 
-def write(run: Path, records: Path = RECORDS) -> Path:
+def finished(summary: dict) -> bool:
+    """Whether a run's `summary.json` says all the epochs of its schedule are done."""
+    return summary.get("epochs_done") == summary.get("epochs")
+
+
+def write(run: Path, records: Path = RECORDS, force: bool = False) -> Path:
     """Writes (or replaces) the record of run folder `run` under `records`; returns its folder.
     Raises `FileNotFoundError` when the run lacks `summary.json`, `best.json` or `val.csv`
-    (a run of `train.py` without `--val-ap`) and `ValueError` for a folder not named
-    `<preset>-s<seed>`."""
+    (a run of `train.py` without `--val-ap`), `ValueError` for a folder not named
+    `<preset>-s<seed>`, and `FileExistsError` (unless `force`) where it would replace the
+    record of a finished run by that of an unfinished run or of another schedule (a trial
+    run reusing a seed's name must not erase the seed)."""
     m = RUN.match(run.name)
     if not m or m["preset"] not in PRESETS:
         raise ValueError(f"{run}: not a run folder named <preset>-s<seed>")
@@ -78,6 +86,12 @@ def write(run: Path, records: Path = RECORDS) -> Path:
     if missing:
         raise FileNotFoundError(f"{run} has no {', '.join(missing)} (a run of train.py --val-ap)")
     dest = records / run.name
+    if (dest / "summary.json").exists() and not force:
+        old = json.loads((dest / "summary.json").read_text())
+        new = json.loads((run / "summary.json").read_text())
+        if finished(old) and (not finished(new) or new.get("epochs") != old.get("epochs")):
+            raise FileExistsError(f"{dest} records a finished {old.get('epochs')}-epoch run; {run} has "
+                                  f"{new.get('epochs_done')} of {new.get('epochs')} epochs (--force replaces it)")
     dest.mkdir(parents=True, exist_ok=True)
     for n in COPIED:
         shutil.copyfile(run / n, dest / n)
@@ -105,9 +119,10 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("runs", type=Path, nargs="+", help="run folders <preset>-s<seed>")
     ap.add_argument("--records", type=Path, default=RECORDS)
+    ap.add_argument("--force", action="store_true", help="replace a finished run's record whatever the run")
     a = ap.parse_args(argv)
     for run in a.runs:
-        print(f"record of {run.name}: {write(run, a.records)}")
+        print(f"record of {run.name}: {write(run, a.records, a.force)}")
 
 
 if __name__ == "__main__":

@@ -166,6 +166,32 @@ def evaluate_loss(net, cfg, data, batch_size, device, limit=None) -> float:
     return tot / max(n, 1)
 
 
+def write_atomic(path: Path, text: str) -> None:
+    """Writes `path` aside and renames it, so that a run stopped mid-write keeps the old file."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def schedule(a, steps_per_epoch: int) -> dict:
+    """What fixes a run's one-cycle schedule and optimizer: a checkpoint resumes only under the
+    same values (a resumed scheduler keeps its own length, whatever `--epochs` says)."""
+    return {"epochs": a.epochs, "steps_per_epoch": steps_per_epoch, "batch": a.batch, "lr": a.lr,
+            "weight_decay": a.weight_decay}
+
+
+def check_resume(ckpt: dict, want: dict, path: Path) -> None:
+    """Refuses (SystemExit) to resume checkpoint `ckpt` under another schedule than its own:
+    `schedule()` where the checkpoint stores it, else (older checkpoints) the scheduler's length."""
+    have = ckpt.get("schedule")
+    if have is None:
+        have = {"total_steps": ckpt["sched"]["total_steps"]}
+        want = {"total_steps": max(want["epochs"] * want["steps_per_epoch"], 1)}
+    if have != want:
+        raise SystemExit(f"{path}: a run of {have} cannot resume as {want}: "
+                         "give it its own --epochs / --batch / --lr, or another --out")
+
+
 class ValBest:
     """Per-epoch val AP by the Rust core (`evaluate.core_ap`), logged to `val.csv`; the model file
     of the epoch with the best car mAP is kept as `best.safetensors` (with `best.json`), also across
@@ -197,9 +223,11 @@ class ValBest:
             f.write(",".join(str(v) for v in row) + "\n")
         if car["map"] > self.map:
             self.epoch, self.map = epoch, car["map"]
-            shutil.copyfile(last, self.path)
-            (self.out / "best.json").write_text(json.dumps({"epoch": epoch, "map": car["map"], "ap": car["ap"],
-                                                            "num_pred": car["num_pred"]}, indent=1))
+            tmp = self.path.with_name(self.path.name + ".tmp")
+            shutil.copyfile(last, tmp)
+            os.replace(tmp, self.path)
+            write_atomic(self.out / "best.json", json.dumps({"epoch": epoch, "map": car["map"], "ap": car["ap"],
+                                                             "num_pred": car["num_pred"]}, indent=1))
         return car
 
 
@@ -266,6 +294,8 @@ def main(argv=None) -> None:
         raise SystemExit("--dataset nuscenes needs --dataroot DIR")
     if a.val_ap and a.dataset != "astyx":
         raise SystemExit("--val-ap evaluates on Astyx only (kpbev eval --astyx)")
+    if a.val_ap and a.export_dtype != "F32":
+        raise SystemExit("--val-ap measures and exports the F32 file of the best epoch: --export-dtype F32 only")
     a.out.mkdir(parents=True, exist_ok=True)
     ckpt_path = a.out / "checkpoint.pt"
 
@@ -288,6 +318,9 @@ def main(argv=None) -> None:
             print(f"nuScenes {a.version}: {how}; {len(train_data)} train / {len(val_data)} val samples", flush=True)
     start_epoch = 0
     ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False) if a.resume and ckpt_path.exists() else None
+    if a.resume and ckpt is None and (a.out / "summary.json").exists():
+        raise SystemExit(f"--resume: {a.out} holds a run's results (summary.json) but no checkpoint.pt: "
+                         "move them away or give another --out")
     if ckpt is not None:
         cfg = Config.from_json(ckpt["config"])
     else:
@@ -301,20 +334,25 @@ def main(argv=None) -> None:
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=a.lr, total_steps=max(a.epochs * steps_per_epoch, 1),
                                                 pct_start=0.3)
     if ckpt is not None:
+        check_resume(ckpt, schedule(a, steps_per_epoch), ckpt_path)
         net.load_state_dict(ckpt["model"])
         opt.load_state_dict(ckpt["optim"])
         sched.load_state_dict(ckpt["sched"])
         start_epoch = ckpt["epoch"] + 1
+        if rank == 0 and "summary" in ckpt:
+            # A run stopped between its checkpoint and its summary: the summary catches up.
+            write_atomic(a.out / "summary.json", json.dumps(ckpt["summary"], indent=1))
+    resumed = ckpt is not None
     model = net
     if world > 1:
         model = torch.nn.parallel.DistributedDataParallel(net)
     log_path = a.out / "log.csv"
-    new_log = not (a.resume and log_path.exists())
+    new_log = not (resumed and log_path.exists())
     log = open(log_path, "w" if new_log else "a", newline="")
     writer = csv.writer(log)
     if new_log and rank == 0:
         writer.writerow(["epoch", "step", "loss", "cls", "reg", "lr", "elapsed_s", "val_loss"])
-    best = ValBest(a.out, a.resume) if a.val_ap and rank == 0 else None
+    best = ValBest(a.out, resumed) if a.val_ap and rank == 0 else None
     t_start = time.time()
     sync = []  # under DDP, per step: this rank's samples, its loss and its parameters' digest
     for epoch in range(start_epoch, a.epochs):
@@ -358,15 +396,16 @@ def main(argv=None) -> None:
                 msg += f", val car AP4.0 {car['ap']['4.0']:.4f} mAP {car['map']:.4f} (best {best.map:.4f} at {best.epoch})"
             print(msg, flush=True)
             # Written aside and renamed, so a run stopped mid-save keeps its previous checkpoint.
+            summary = {"preset": a.preset, "compact": a.compact, "epochs_done": epoch + 1, "epochs": a.epochs,
+                       "last_epoch_s": epoch_s, "wall_s": time.time() - t_start, "val_loss": val,
+                       "threads": torch.get_num_threads(), "device": str(device), "world": world,
+                       "dataset": a.dataset, **split}
             tmp = ckpt_path.with_suffix(".pt.tmp")
             torch.save({"model": net.state_dict(), "optim": opt.state_dict(), "sched": sched.state_dict(),
-                        "epoch": epoch, "config": cfg.to_json(), "epoch_s": epoch_s}, tmp)
+                        "epoch": epoch, "config": cfg.to_json(), "epoch_s": epoch_s,
+                        "schedule": schedule(a, steps_per_epoch), "summary": summary}, tmp)
             os.replace(tmp, ckpt_path)
-            (a.out / "summary.json").write_text(json.dumps(
-                {"preset": a.preset, "compact": a.compact, "epochs_done": epoch + 1, "epochs": a.epochs,
-                 "last_epoch_s": epoch_s, "wall_s": time.time() - t_start, "val_loss": val,
-                 "threads": torch.get_num_threads(), "device": str(device), "world": world,
-                 "dataset": a.dataset, **split}, indent=1))
+            write_atomic(a.out / "summary.json", json.dumps(summary, indent=1))
     log.close()
     if world > 1:
         (a.out / f"sync.rank{rank}.json").write_text(json.dumps(sync, indent=1))

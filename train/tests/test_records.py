@@ -46,8 +46,23 @@ def test_the_first_root_holding_a_run_wins(tmp_path):
     (tmp_path / "live" / "notes").mkdir()
     dirs = record.run_dirs([tmp_path / "live", tmp_path / "records", tmp_path / "absent"])
     assert dirs == {"kpbev-ss": {0: tmp_path / "records" / "kpbev-ss-s0", 1: live}}
-    # The live seed 1 is unfinished, so only seed 0 is compared.
-    assert list(compare_runs.finished_runs([tmp_path / "live", tmp_path / "records"], 3)["kpbev-ss"]) == [0]
+    # The live seed 1 is unfinished: it does not hide the finished record of seed 1.
+    runs = compare_runs.finished_runs([tmp_path / "live", tmp_path / "records"], 3)["kpbev-ss"]
+    assert list(runs) == [0, 1] and runs[1]["map"] == 0.4
+
+
+def test_a_finished_record_is_not_replaced_by_an_unfinished_or_other_schedule_run(tmp_path):
+    rec = record.write(fake_run(tmp_path / "a", "kpbev-ss-s0", 3, 3, [0.1, 0.2, 0.3]), tmp_path / "records")
+    with pytest.raises(FileExistsError):
+        record.write(fake_run(tmp_path / "b", "kpbev-ss-s0", 3, 2, [0.1, 0.5]), tmp_path / "records")
+    with pytest.raises(FileExistsError):
+        record.write(fake_run(tmp_path / "c", "kpbev-ss-s0", 2, 2, [0.1, 0.6]), tmp_path / "records")
+    assert json.loads((rec / "best.json").read_text())["map"] == 0.3
+    # A finished run of the same schedule replaces it (a rerun), and --force replaces anything.
+    record.write(fake_run(tmp_path / "d", "kpbev-ss-s0", 3, 3, [0.1, 0.2, 0.4]), tmp_path / "records")
+    assert json.loads((rec / "best.json").read_text())["map"] == 0.4
+    record.main([str(tmp_path / "c" / "kpbev-ss-s0"), "--records", str(tmp_path / "records"), "--force"])
+    assert json.loads((rec / "best.json").read_text())["map"] == 0.6
 
 
 def test_plots_draw_curves_and_points_of_records_without_curves(tmp_path):
