@@ -72,8 +72,8 @@ def radius_neighbors(q: torch.Tensor, pos: torch.Tensor, radius: float, cap: int
     column of cells); the test and the order are the same as over all points (issue 14: a
     faster training step). Queries go in order of their candidate count, in chunks of at most
     `budget` (query, candidate) pairs, so that a chunk pads little (default: 2^15 on the CPU,
-    the fastest of 2^13–2^21 here; 2^22 on a GPU, where each chunk costs some thirty kernel
-    launches)."""
+    where 2^14–2^16 were level and the fastest of 2^13–2^21, docs/training.md; 2^22 on a GPU,
+    where each chunk costs some thirty kernel launches)."""
     nq, n = q.shape[0], pos.shape[0]
     m = max(cap, 1)
     dev = q.device

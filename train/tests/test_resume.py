@@ -60,11 +60,9 @@ def test_a_resumed_run_ends_as_the_run_done_in_one_go(runs):
     assert a["model"].keys() == b["model"].keys()
     assert all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"]), "parameters differ"
     assert a["sched"]["last_epoch"] == b["sched"]["last_epoch"] == 4
-    for name in ("best.json",):
-        assert json.loads((one_go / name).read_text()) == json.loads((resumed / name).read_text())
-    drop = ("epoch_s",)
-    curve = [{k: v for k, v in r.items() if k not in drop} for r in record.val_curve(one_go)]
-    assert curve == [{k: v for k, v in r.items() if k not in drop} for r in record.val_curve(resumed)]
+    assert json.loads((one_go / "best.json").read_text()) == json.loads((resumed / "best.json").read_text())
+    curve = [{k: v for k, v in r.items() if k != "epoch_s"} for r in record.val_curve(one_go)]
+    assert curve == [{k: v for k, v in r.items() if k != "epoch_s"} for r in record.val_curve(resumed)]
     assert [r["epoch"] for r in curve] == [0, 1]
     assert record.epoch_losses(one_go) == record.epoch_losses(resumed)
     assert json.loads((resumed / "summary.json").read_text())["epochs_done"] == 2
