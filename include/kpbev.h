@@ -236,7 +236,8 @@ struct kpbev_frame_stats {
      */
     uint32_t points_used;
     /**
-     * Points dropped for a NaN or infinite value.
+     * Points dropped for a NaN or infinite value (raw, or a normalised feature that
+     * overflows an f16 model's precision).
      */
     uint32_t points_dropped_nonfinite;
     /**
@@ -256,7 +257,7 @@ struct kpbev_frame_stats {
      */
     uint32_t boxes_above_threshold;
     /**
-     * Boxes entering NMS (after the top-k cut).
+     * Boxes entering NMS: the top-k cut's candidates whose decoded box is finite.
      */
     uint32_t boxes_before_nms;
     /**

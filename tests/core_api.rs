@@ -88,6 +88,72 @@ impl kpbev_core::Backbone for Replay {
     }
 }
 
+/// A backend that replays recorded head maps (NaN where the test put them), or fails while
+/// `fail` is set.
+struct Faulty {
+    cls: Vec<f32>,
+    reg: Vec<f32>,
+    fail: &'static std::sync::atomic::AtomicBool,
+}
+
+impl kpbev_core::Backbone for Faulty {
+    fn forward(
+        &mut self,
+        _: &kpbev_core::Config,
+        _: kpbev_core::Grids<'_>,
+        cls: &mut [f32],
+        reg: &mut [f32],
+    ) -> Result<(), kpbev_core::Error> {
+        if self.fail.load(Ordering::Relaxed) {
+            return Err(kpbev_core::Error::BackendUnavailable);
+        }
+        cls.copy_from_slice(&self.cls);
+        reg.copy_from_slice(&self.reg);
+        Ok(())
+    }
+}
+
+#[test]
+fn nonfinite_head_outputs_and_a_failing_backbone() {
+    let Some(frames) = astyx_frames(9..10) else { return };
+    let caps = caps(1);
+    let (_, model) = &reduced_models()[1];
+    let mut cpu = detector(model, &caps);
+    assert!(cpu.head_maps().is_none(), "head maps before any detect");
+    let mut out = out_buf(&caps);
+    cpu.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, &frames[0]).unwrap();
+    let n = cpu.detect(0, &Pose::IDENTITY, &mut out).unwrap();
+    assert!(n >= 2);
+    let before = cpu.stats().boxes_before_nms;
+    let (cls, mut reg) = cpu.head_maps().map(|(c, r)| (c.to_vec(), r.to_vec())).unwrap();
+    // The best box's cell: the highest logit (Astyx: one class, so one plane).
+    let plane = cls.len();
+    let best = (0..plane).max_by(|&a, &b| cls[a].total_cmp(&cls[b])).unwrap();
+    reg[2 * plane + best] = f32::NAN; // its x offset
+    let fail: &'static std::sync::atomic::AtomicBool = Box::leak(Box::default());
+    let backend: &'static mut Faulty = Box::leak(Box::new(Faulty { cls, reg, fail }));
+    let mut det = detector(model, &caps);
+    det.set_backbone(backend);
+    det.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, &frames[0]).unwrap();
+    let m = det.detect(0, &Pose::IDENTITY, &mut out).unwrap();
+    // The NaN box is no detection; the others are finite.
+    assert!(m >= 1);
+    assert_eq!(det.stats().boxes_before_nms, before - 1);
+    assert!(out[..m].iter().all(|d| [d.x, d.y, d.yaw, d.length, d.width, d.score].iter().all(|v| v.is_finite())));
+    let good = bits(&out[..m]);
+    let stats = *det.stats();
+    assert!(det.head_maps().is_some());
+    // A failing backbone: its error, the stats of the last good frame, no head maps; then
+    // the same answer again.
+    fail.store(true, Ordering::Relaxed);
+    assert_eq!(det.detect(0, &Pose::IDENTITY, &mut out), Err(kpbev_core::Error::BackendUnavailable));
+    assert_eq!(*det.stats(), stats);
+    assert!(det.head_maps().is_none());
+    fail.store(false, Ordering::Relaxed);
+    let m = det.detect(0, &Pose::IDENTITY, &mut out).unwrap();
+    assert_eq!(bits(&out[..m]), good);
+}
+
 #[test]
 fn a_plugged_in_backbone_replaces_the_cpu_one() {
     let Some(frames) = astyx_frames(9..10) else { return };

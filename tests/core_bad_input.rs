@@ -3,7 +3,7 @@
 
 use crate::common::*;
 use kpbev::model_file::{write_model, Dtype};
-use kpbev_core::{arena_bytes, Capacity, Detector, Error, InputFault, ModelFault, Pose, RadarPoint};
+use kpbev_core::{arena_bytes, Capacity, Detector, Error, InputFault, ModelFault, Name, Pose, RadarPoint};
 
 fn frame() -> Option<Vec<RadarPoint>> {
     astyx_frames(7..8).map(|mut f| f.remove(0))
@@ -92,6 +92,34 @@ fn bad_points_are_dropped_and_counted() {
 }
 
 #[test]
+fn features_that_overflow_the_f16_grid_are_dropped_and_counted() {
+    let Some(mut pts) = frame() else { return };
+    // An f16 model: a finite RCS of 1e6 or v_r of −3e5 normalises (the test models' Astyx
+    // statistics: RCS 50 ± 10, v_r 0 ± 4) beyond f16's 65504.
+    let m16 = model(&reduced_config(kpbev_core::Preset::KpbevMs), 1, Dtype::F16);
+    let caps = caps(1);
+    let mut clean = detector(&m16, &caps);
+    let mut out = out_buf(&caps);
+    clean.push_sweep(0, 10, &Pose::IDENTITY, &Pose::IDENTITY, &pts).unwrap();
+    let n = clean.detect(10, &Pose::IDENTITY, &mut out).unwrap();
+    let want = bits(&out[..n]);
+    let used = clean.stats().points_used;
+    pts.push(RadarPoint { x: 10.0, y: 1.0, v_r: 0.0, rcs: 1e6 });
+    pts.push(RadarPoint { x: 11.0, y: -2.0, v_r: -3e5, rcs: 0.0 });
+    let mut det = detector(&m16, &caps);
+    det.push_sweep(0, 10, &Pose::IDENTITY, &Pose::IDENTITY, &pts).unwrap();
+    let n = det.detect(10, &Pose::IDENTITY, &mut out).unwrap();
+    assert_eq!(bits(&out[..n]), want);
+    assert_eq!((det.stats().points_dropped_nonfinite, det.stats().points_used), (2, used));
+    // The same points in an f32 model are finite features, kept.
+    let (_, m32) = &reduced_models()[3];
+    let mut det = detector(m32, &caps);
+    det.push_sweep(0, 10, &Pose::IDENTITY, &Pose::IDENTITY, &pts).unwrap();
+    det.detect(10, &Pose::IDENTITY, &mut out).unwrap();
+    assert_eq!((det.stats().points_dropped_nonfinite, det.stats().points_used), (0, used + 2));
+}
+
+#[test]
 fn detect_errors_and_empty_frames() {
     let Some(pts) = frame() else { return };
     let (_, model) = &reduced_models()[4];
@@ -155,6 +183,21 @@ fn bad_model_files_are_rejected_with_the_tensor_named() {
     t[2].2[5] = f32::NAN;
     let name2 = t[2].0.clone();
     expect(t, ModelFault::NonFinite, &name2);
+    // Finite in the file, not once BatchNorm is folded in: a zero variance under a huge
+    // scale (F32), or a zero variance whose scale lifts the weights past f16's 65504 (F16).
+    // `arena_bytes` and `new` both fold (so they accept the same files) and name the layer.
+    for (dtype, gamma) in [(Dtype::F32, 3e38f32), (Dtype::F16, 6e4)] {
+        let mut t = tensors.clone();
+        let var = t.iter().position(|(n, _, _)| n.ends_with(".bn.running_var")).unwrap();
+        let layer = t[var].0.trim_end_matches(".bn.running_var").to_string();
+        t[var].2.iter_mut().for_each(|v| *v = 0.0);
+        let gi = t.iter().position(|(n, _, _)| *n == format!("{layer}.bn.weight")).unwrap();
+        t[gi].2.iter_mut().for_each(|v| *v = gamma);
+        let m = write_model(&cfg, &t, dtype);
+        let want = Error::InvalidModel { fault: ModelFault::NonFinite, tensor: Name::new(&format!("{layer}.weight")) };
+        assert_eq!(arena_bytes(&m, &caps).err(), Some(want), "{dtype:?}");
+        assert_eq!(Detector::new(&m, &caps, &mut arena).err(), Some(want), "{dtype:?}");
+    }
     // A dtype other than F32/F16.
     let mut m = write_model(&cfg, &tensors, Dtype::F32);
     let hl = u64::from_le_bytes(m[..8].try_into().unwrap()) as usize;

@@ -76,6 +76,25 @@ fn a_point_at_exactly_the_radius_is_a_neighbour() {
     }
 }
 
+#[test]
+fn a_radius_too_small_for_the_cells_saturates_without_overflow() {
+    // With r = 1e-20 every cell index saturates to ±i64::MAX: the 3 × 3 cells around a query
+    // wrap to the far side (no overflow in debug builds) and alias other points' cells, which
+    // the distance test then rejects.
+    let pos = [1.0f32, 1.0, 1.0, 1.0, -3.0, 2.0, 50.0, -40.0, -7.0, -7.0];
+    let n = pos.len() / 2;
+    let r = 1e-20;
+    let mut bufs = IndexBufs::new(n);
+    let idx = RadiusIndex::build(bufs.buffers(), &pos, n, [0.0, 0.0], r);
+    let (mut cand, mut out) = (vec![0u64; n], vec![0u32; n]);
+    for qi in 0..n {
+        let q = [pos[2 * qi], pos[2 * qi + 1]];
+        let (k, _) = idx.query(&pos, q, &mut cand, &mut out);
+        assert_eq!(&out[..k], &brute(&pos, q, r, n)[..], "query {qi}");
+    }
+    assert_eq!(idx.query(&pos, [1.0, 1.0], &mut cand, &mut out), (2, false));
+}
+
 /// The query at (0.5, 0.5) of an index over `pos` whose cell table has `slots` slots.
 fn build_with_table(slots: usize, pos: &[f32], n: usize) -> (usize, bool) {
     let mut bufs = IndexBufs::with_slots(slots, n);

@@ -37,7 +37,8 @@ pub struct Capacities {
     pub sweeps_per_sensor: u32,
     /// Most points one `push_sweep` may carry.
     pub max_points_per_sweep: u32,
-    /// Most boxes one `detect` returns (1 ..= 500); `detect`'s output slice must be this long.
+    /// Most boxes one `detect` returns (1 ..= [`MAX_DETECTIONS_LIMIT`]); `detect`'s output slice
+    /// must be this long.
     pub max_detections: u32,
 }
 

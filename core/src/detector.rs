@@ -75,6 +75,9 @@ pub struct Detector<'a> {
     fork: Option<&'a dyn crate::par::Fork>,
     dense: bool,
     backbone: Option<&'a mut dyn Backbone>,
+    /// Whether the pool holds the head maps of the last `detect` that reached the heads (the
+    /// point stages of a later one write over them: `head_maps`).
+    heads: bool,
     _not_sync: PhantomData<Cell<()>>,
 }
 
@@ -108,6 +111,7 @@ impl<'a> Detector<'a> {
             fork: None,
             dense: false,
             backbone: None,
+            heads: false,
             _not_sync: PhantomData,
         };
         match precision {
@@ -257,7 +261,9 @@ impl<'a> Detector<'a> {
     /// reference pose) and writes the boxes, best first, to `out`; returns how many. `out`
     /// must hold `max_detections` boxes (else `OutputTooSmall`, nothing done). A pose that is
     /// NaN/∞ or non-unit is `InvalidInput`. A frame without points gives 0 boxes. The sweeps
-    /// stay stored (call `reset` to forget them).
+    /// stay stored (call `reset` to forget them). An error past these checks (`Internal`, or
+    /// a plugged-in backbone's own) keeps the sweeps, stats and times, and leaves no
+    /// `head_maps`.
     pub fn detect(&mut self, timestamp_us: u64, ego_to_world: &Pose, out: &mut [Detection]) -> Result<usize, Error> {
         if out.len() < self.sizes.max_detections {
             return Err(Error::OutputTooSmall { needed: self.sizes.max_detections, given: out.len() });
@@ -311,6 +317,8 @@ impl<'a> Detector<'a> {
                 self.times = times;
                 return Ok(0);
             }
+            // From here the point scratch writes over the last head maps.
+            self.heads = false;
             let pos = &*pp.pos;
             let mut index_bufs = pp.index;
             let origin = [cfg.grid.x_min, cfg.grid.y_min];
@@ -397,6 +405,7 @@ impl<'a> Detector<'a> {
             times.backbone_ns = th.saturating_sub(tb);
             execute(plan, Section::Heads, &weights, &mut maps, ex)?;
         }
+        self.heads = true;
         let tn = now();
         times.heads_ns = tn.saturating_sub(th);
         let [cls, reg, dec] = place.split(&mut *pool, [CLS, REG, DECODE])?;
@@ -410,8 +419,13 @@ impl<'a> Detector<'a> {
     }
 
     /// The head maps of the last `detect` that reached the heads: classification logits
-    /// `[num_classes, Hh, Wh]` and standardised regression `[groups · 6, Hh, Wh]`.
+    /// `[num_classes, Hh, Wh]` and standardised regression `[groups · 6, Hh, Wh]`. None before
+    /// the first such `detect`, and after one that failed past its checks (an `Internal` fault
+    /// or a plugged-in backbone's error): its point stages reuse the maps' memory.
     pub fn head_maps(&mut self) -> Option<(&[f32], &[f32])> {
+        if !self.heads {
+            return None;
+        }
         let sizes = &self.sizes; // borrowed: it holds the placement (a few KiB)
         let mut c = Carver::new(&mut *self.arena);
         let per = carve_persistent::<u8>(&mut c, sizes).ok()?;

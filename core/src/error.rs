@@ -122,8 +122,9 @@ pub enum ModelFault {
     BadShape,
     /// A tensor's data range is out of the file, overlaps, or has the wrong byte count.
     BadOffsets,
-    /// A value that must be finite (weight, statistic) is NaN or infinite, or a BN variance
-    /// or a feature standard deviation is not positive.
+    /// A value that must be finite (weight, statistic) is NaN or infinite, a BN variance is
+    /// negative, a feature standard deviation is not positive, or a weight or bias with its
+    /// BatchNorm folded in is not finite in the weights' precision.
     NonFinite,
 }
 
@@ -137,7 +138,7 @@ pub enum Capacity {
     Sensors,
     /// `Capacities::sweeps_per_sensor` (a zero capacity).
     SweepsPerSensor,
-    /// `Capacities::max_detections` (zero, or above the config's limit of 500).
+    /// `Capacities::max_detections` (zero, or above [`crate::MAX_DETECTIONS_LIMIT`]).
     Detections,
     /// A size derived from the capacities overflows `usize` (e.g. on a 32-bit target).
     ArenaSize,

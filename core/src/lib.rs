@@ -56,7 +56,9 @@ pub use detector::arena_bytes;
 pub use detector::{Capacities, Clock, Detection, Detector, Precision, RadarPoint};
 pub use error::{Capacity, Error, InputFault, ModelFault, Name, MAX_NAME_BYTES};
 pub use frame::pose::Pose;
-pub use model::config::{Block, Config, Grid, GridKind, Group, Preprocess, Preset, Renderer, Size};
+pub use model::config::{
+    Block, Config, Grid, GridKind, Group, Preprocess, Preset, Renderer, Size, MAX_DETECTIONS_LIMIT,
+};
 pub use model::{ModelFile, WeightDtype, WeightSizes};
 pub use par::Fork;
 pub use stats::{FrameStats, StageTimes};

@@ -13,7 +13,8 @@ pub struct FrameStats {
     pub points_in: u32,
     /// Points that reached the network.
     pub points_used: u32,
-    /// Points dropped for a NaN or infinite value.
+    /// Points dropped for a NaN or infinite value (raw, or a normalised feature that
+    /// overflows the grid's precision).
     pub points_dropped_nonfinite: u32,
     /// Points dropped for lying outside the grid extent (in the reference ego frame).
     pub points_dropped_outside_grid: u32,
@@ -23,7 +24,7 @@ pub struct FrameStats {
     pub neighbor_lists_truncated: u32,
     /// Head cells × classes with a score at or above the threshold.
     pub boxes_above_threshold: u32,
-    /// Boxes entering NMS (after the top-k cut).
+    /// Boxes entering NMS: the top-k cut's candidates whose decoded box is finite.
     pub boxes_before_nms: u32,
     /// Boxes written to the caller's slice.
     pub boxes_after_nms: u32,

@@ -1,6 +1,7 @@
 //! The numbered status codes of the C API, their texts, and [`map_error`]: the numbers live
-//! here, not in the core. `0` is success; `2..=10` and `12` are the core's `Error` variants one
-//! to one; `1` and `11` belong to the FFI layer. Append only: a code never changes its number.
+//! here, in the enum only, not in the core. `KPBEV_OK` is success; `KPBEV_NULL_ARGUMENT` and
+//! `KPBEV_PANIC` belong to the FFI layer; the others are the core's `Error` variants one to
+//! one. Append only: a code never changes its number.
 
 use core::ffi::c_char;
 
@@ -71,24 +72,48 @@ pub fn map_error(e: &Error) -> kpbev_status {
     }
 }
 
+/// Every status, in number order (the test below: 0, 1, 2, … without a gap).
+const ALL: [kpbev_status; 13] = [
+    KPBEV_OK,
+    KPBEV_NULL_ARGUMENT,
+    KPBEV_INVALID_MODEL,
+    KPBEV_UNSUPPORTED_MODEL,
+    KPBEV_ARENA_TOO_SMALL,
+    KPBEV_CAPACITY_EXCEEDED,
+    KPBEV_INVALID_INPUT,
+    KPBEV_UNKNOWN_SENSOR,
+    KPBEV_OUT_OF_ORDER,
+    KPBEV_OUTPUT_TOO_SMALL,
+    KPBEV_BACKEND_UNAVAILABLE,
+    KPBEV_PANIC,
+    KPBEV_INTERNAL,
+];
+
 impl kpbev_status {
+    /// The status's NUL-terminated text.
+    pub fn as_text(self) -> &'static core::ffi::CStr {
+        match self {
+            KPBEV_OK => c"ok",
+            KPBEV_NULL_ARGUMENT => c"null argument",
+            KPBEV_INVALID_MODEL => c"invalid model",
+            KPBEV_UNSUPPORTED_MODEL => c"unsupported model",
+            KPBEV_ARENA_TOO_SMALL => c"arena too small",
+            KPBEV_CAPACITY_EXCEEDED => c"capacity exceeded",
+            KPBEV_INVALID_INPUT => c"invalid input",
+            KPBEV_UNKNOWN_SENSOR => c"unknown sensor",
+            KPBEV_OUT_OF_ORDER => c"out of order",
+            KPBEV_OUTPUT_TOO_SMALL => c"output too small",
+            KPBEV_BACKEND_UNAVAILABLE => c"backend unavailable",
+            KPBEV_PANIC => c"panic",
+            KPBEV_INTERNAL => c"internal error",
+        }
+    }
+
     /// The NUL-terminated text of a status code; any value, unknown ones included.
     pub fn text(code: u32) -> &'static core::ffi::CStr {
-        match code {
-            0 => c"ok",
-            1 => c"null argument",
-            2 => c"invalid model",
-            3 => c"unsupported model",
-            4 => c"arena too small",
-            5 => c"capacity exceeded",
-            6 => c"invalid input",
-            7 => c"unknown sensor",
-            8 => c"out of order",
-            9 => c"output too small",
-            10 => c"backend unavailable",
-            11 => c"panic",
-            12 => c"internal error",
-            _ => c"unknown status",
+        match ALL.iter().find(|&&s| s as u32 == code) {
+            Some(s) => s.as_text(),
+            None => c"unknown status",
         }
     }
 
@@ -101,5 +126,18 @@ impl kpbev_status {
 impl From<Error> for kpbev_status {
     fn from(e: Error) -> kpbev_status {
         map_error(&e)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn all_lists_every_status_once_in_number_order() {
+        for (i, s) in ALL.iter().enumerate() {
+            assert_eq!(*s as usize, i, "{s:?}");
+            assert_eq!(kpbev_status::text(i as u32), s.as_text());
+        }
     }
 }

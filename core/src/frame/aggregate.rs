@@ -28,7 +28,6 @@ pub fn aggregate<T: Elem>(
     let oldest = t_ref_us.saturating_sub(cfg.max_age_us);
     let newest = t_ref_us.saturating_add(cfg.max_lead_us);
     let mut n = 0usize;
-    let capacity = pos.len() / 2;
     for sensor in 0..sensors {
         for age in 0..store.count(sensor) {
             let Some(sw) = store.sweep(sensor, age) else { break };
@@ -53,21 +52,26 @@ pub fn aggregate<T: Elem>(
                     stats.points_dropped_outside_grid += 1;
                     continue;
                 }
-                if n >= capacity {
-                    break;
-                }
+                // A finite value can still normalise to ∞ in the grid's precision (an f16 RCS
+                // of 1e6): such a point is dropped like a NaN one, so no ∞ enters the network.
                 let raw = [qx, qy, v_r, rcs, dt];
-                if let (Some(pd), Some(fd)) =
-                    (pos.get_mut(2 * n..2 * n + 2), feat.get_mut(n * stride..n * stride + RAW_FEATURES))
-                {
-                    pd[0] = qx;
-                    pd[1] = qy;
-                    for (c, d) in fd.iter_mut().enumerate() {
-                        let mean = cfg.feature_mean.get(c).copied().unwrap_or(0.0);
-                        let std = cfg.feature_std.get(c).copied().unwrap_or(1.0);
-                        *d = T::from_f32((raw.get(c).copied().unwrap_or(0.0) - mean) / std);
-                    }
+                let mut f = [T::default(); RAW_FEATURES];
+                for (c, d) in f.iter_mut().enumerate() {
+                    *d = T::from_f32((raw[c] - cfg.feature_mean[c]) / cfg.feature_std[c]);
                 }
+                if !f.iter().all(|v| v.to_f32().is_finite()) {
+                    stats.points_dropped_nonfinite += 1;
+                    continue;
+                }
+                let (Some(pd), Some(fd)) =
+                    (pos.get_mut(2 * n..2 * n + 2), feat.get_mut(n * stride..n * stride + RAW_FEATURES))
+                else {
+                    // The arena holds every stored point: `sensors × rings × max_points_per_sweep`.
+                    debug_assert!(false, "aggregate: more points than the frame arena holds");
+                    break;
+                };
+                pd.copy_from_slice(&[qx, qy]);
+                fd.copy_from_slice(&f);
                 n += 1;
             }
         }

@@ -6,7 +6,7 @@
 //! table + a stable counting sort), so a query visits only the 3 × 3 cells around it.
 
 use crate::error::prefix_mut;
-use crate::grid::hash::CellTable;
+use crate::grid::hash::{CellTable, EMPTY};
 
 /// Scratch for one index over `n` points, borrowed from the arena.
 pub struct IndexBuffers<'b> {
@@ -51,9 +51,19 @@ fn bin(v: f32, origin: f32, r: f32) -> i64 {
     libm::floorf((v - origin) / r) as i64
 }
 
+/// The table key of cell `(cx, cy)`: 32 bits of each, so cells 2^32 apart share a key (their
+/// points are then candidates of each other's queries, which the distance test rejects). The
+/// one cell whose bits are the table's reserved key (`(-1, -1)` modulo 2^32: e.g. saturated
+/// cells of a tiny radius) shares the key of `(2^31, 2^31)` instead: a cell outside its 3 × 3
+/// neighbourhood, so that no query visits one bucket twice.
 #[inline]
 fn key(cx: i64, cy: i64) -> u64 {
-    (((cy as u64) & 0xFFFF_FFFF) << 32) | ((cx as u64) & 0xFFFF_FFFF)
+    let k = (((cy as u64) & 0xFFFF_FFFF) << 32) | ((cx as u64) & 0xFFFF_FFFF);
+    if k == EMPTY {
+        0x8000_0000_8000_0000
+    } else {
+        k
+    }
 }
 
 impl<'b> RadiusIndex<'b> {
@@ -116,7 +126,9 @@ impl<'b> RadiusIndex<'b> {
         let mut m = 0usize;
         for dy in -1..=1i64 {
             for dx in -1..=1i64 {
-                let Some(b) = self.table.get(key(cx + dx, cy + dy)) else { continue };
+                // Wrapping: `bin` saturates far-out cells to i64::MAX and `key` keeps 32 bits of
+                // each, so the sum is wanted modulo 2^32 anyway (exact, no overflow panic).
+                let Some(b) = self.table.get(key(cx.wrapping_add(dx), cy.wrapping_add(dy))) else { continue };
                 let b = b as usize;
                 let (Some(&s), Some(&e)) = (self.start.get(b), self.start.get(b + 1)) else { continue };
                 let Some(members) = self.order.get(s as usize..e as usize) else { continue };

@@ -485,7 +485,8 @@ impl Config {
             if grp.first_class != next || grp.num_classes == 0 {
                 return bad("groups");
             }
-            next += grp.num_classes;
+            let Some(n) = next.checked_add(grp.num_classes) else { return bad("groups") };
+            next = n;
             if grp.reg_mean.iter().any(|v| !v.is_finite()) || !grp.reg_std.iter().all(|&v| pos(v)) {
                 return bad("reg_mean/reg_std");
             }

@@ -219,7 +219,7 @@ pub(crate) fn parse(root: &JsonValue<'_>) -> Result<Config, Error> {
     let classes = root.get("classes").filter(|c| c.kind() == JsonKind::Array).ok_or_else(|| bad("classes"))?;
     let n = classes.len();
     if n > MAX_CLASSES {
-        return Err(Error::unsupported("more than 16 classes"));
+        return Err(Error::unsupported("more classes than MAX_CLASSES"));
     }
     for (i, slot) in cfg.class_names.iter_mut().enumerate().take(n) {
         *slot = as_name(classes.index(i).ok_or_else(|| bad("classes"))?, "classes")?;
@@ -229,7 +229,7 @@ pub(crate) fn parse(root: &JsonValue<'_>) -> Result<Config, Error> {
     let groups = root.get("groups").filter(|g| g.kind() == JsonKind::Array).ok_or_else(|| bad("groups"))?;
     let n = groups.len();
     if n > MAX_GROUPS {
-        return Err(Error::unsupported("more than 8 class groups"));
+        return Err(Error::unsupported("more class groups than MAX_GROUPS"));
     }
     let mut first = 0u32;
     for (i, slot) in cfg.groups.iter_mut().enumerate().take(n) {
@@ -573,6 +573,17 @@ mod tests {
         // The JSON parses but validate() catches the semantics.
         let text = base.replacen("\"scales\": 4", "\"scales\": 2", 1);
         assert_eq!(parse_str(&text).unwrap().validate().err(), Some(field("scales")));
+    }
+
+    #[test]
+    fn class_groups_that_overflow_u32_are_rejected() {
+        // A hand-built config (public fields): group sizes that wrap to the class count.
+        let mut cfg = parse_str(&nuscenes()).unwrap();
+        let g = cfg.groups[0];
+        cfg.groups[0] = Group { first_class: 0, num_classes: u32::MAX, ..g };
+        cfg.groups[1] = Group { first_class: u32::MAX, num_classes: cfg.num_classes + 1, ..g };
+        cfg.num_groups = 2;
+        assert_eq!(cfg.validate().err(), Some(field("groups")));
     }
 
     #[test]

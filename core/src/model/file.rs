@@ -34,7 +34,7 @@ impl<'m> ModelFile<'m> {
         let root = doc.root().ok_or(Error::model(ModelFault::BadConfig, "kpbev.config"))?;
         let cfg = Config::from_json(&root)?;
         cfg.validate()?;
-        let dtype = check(&Plan::new(&cfg)?, &st)?;
+        let dtype = check(&cfg, &Plan::new(&cfg)?, &st)?;
         Ok(ModelFile { st, cfg, dtype })
     }
 

@@ -512,13 +512,13 @@ impl Plan {
         self.weights = add(self.weights, mul(mul(c_out, c_in)?, taps)?)?;
         self.biases = add(self.biases, add(c_out, 2 * l.kernel_points())?)?;
         let i = self.n_layers;
-        *self.layers.get_mut(i).ok_or_else(|| too_big("network: more layers than MAX_LAYERS (160)"))? = l;
+        *self.layers.get_mut(i).ok_or_else(|| too_big("network: more layers than MAX_LAYERS"))? = l;
         self.n_layers += 1;
         Ok(i)
     }
 
     fn op(&mut self, op: Op) -> Result<(), Error> {
-        let slot = self.ops.get_mut(self.n_ops).ok_or_else(|| too_big("network: more ops than MAX_OPS (160)"))?;
+        let slot = self.ops.get_mut(self.n_ops).ok_or_else(|| too_big("network: more ops than MAX_OPS"))?;
         *slot = op;
         self.n_ops += 1;
         Ok(())

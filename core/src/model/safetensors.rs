@@ -171,7 +171,7 @@ fn check_metadata(meta: &JsonValue<'_>) -> Result<(), Error> {
     for (_, v) in meta.entries() {
         count += 1;
         if count > MAX_METADATA {
-            return Err(Error::unsupported("more than 1024 safetensors metadata entries"));
+            return Err(Error::unsupported("more safetensors metadata entries than MAX_METADATA"));
         }
         if v.kind() != JsonKind::String {
             return Err(bad());
@@ -273,7 +273,7 @@ impl<'m> SafeTensors<'m> {
             }
             count += 1;
             if count > MAX_TENSORS {
-                return Err(Error::unsupported("more than 65536 tensors"));
+                return Err(Error::unsupported("more tensors than MAX_TENSORS"));
             }
             let (_, (begin, end)) = parse_entry(&k, &v, data)?;
             if begin < end {

@@ -76,9 +76,11 @@ pub enum WeightDtype {
     F16,
 }
 
-/// Checks every tensor of `st` against `cfg` (presence, shape, finiteness, no extras) and
-/// returns the weight precision. Touches no arena; `arena_bytes` and `Detector::new` both run it.
-pub fn check(plan: &Plan, st: &SafeTensors<'_>) -> Result<WeightDtype, Error> {
+/// Checks every tensor of `st` against `cfg` (presence, shape, finiteness, no extras), and
+/// that the values BatchNorm folding gives are finite in the weight precision, which it
+/// returns. Touches no arena; `arena_bytes` and `Detector::new` both run it.
+pub fn check(cfg: &Config, plan: &Plan, st: &SafeTensors<'_>) -> Result<WeightDtype, Error> {
+    let eps = cfg.bn_eps;
     let mut dtype: Option<Dtype> = None;
     let mut count = 0usize;
     for_each_tensor(plan, &mut |name, shape| {
@@ -125,10 +127,19 @@ pub fn check(plan: &Plan, st: &SafeTensors<'_>) -> Result<WeightDtype, Error> {
         }
         return Err(Error::model(ModelFault::UnexpectedTensor, "(duplicate tensor)"));
     }
-    Ok(match dtype {
+    let dtype = match dtype {
         Some(Dtype::F16) => WeightDtype::F16,
         _ => WeightDtype::F32,
-    })
+    };
+    // The folded values too, so that `arena_bytes` and `Detector::new` (whose `pack` folds the
+    // same way) accept the same files.
+    for layer in plan.layers() {
+        match dtype {
+            WeightDtype::F32 => fold::<f32>(eps, layer, st, &mut |_, _| {}, &mut |_, _| {})?,
+            WeightDtype::F16 => fold::<half::f16>(eps, layer, st, &mut |_, _| {}, &mut |_, _| {})?,
+        }
+    }
+    Ok(dtype)
 }
 
 fn tensor_of<'m>(st: &SafeTensors<'m>, layer: &Layer, suffix: &str) -> Result<TensorInfo<'m>, Error> {
@@ -138,65 +149,101 @@ fn tensor_of<'m>(st: &SafeTensors<'m>, layer: &Layer, suffix: &str) -> Result<Te
 }
 
 /// Folds BatchNorm and writes every layer's weights into `w` and biases / kernel points into
-/// `b`, at the plan's offsets. Expects `check` to have passed; still never panics. `w` or `b`
-/// shorter than the plan's stores is `Internal` (the arena is carved from the same plan).
+/// `b`, at the plan's offsets. Expects `check` to have passed (which folds the same way, so
+/// no folded value is non-finite here); still never panics. `w` or `b` shorter than the
+/// plan's stores is `Internal` (the arena is carved from the same plan).
 pub fn pack<T: Elem>(cfg: &Config, plan: &Plan, st: &SafeTensors<'_>, w: &mut [T], b: &mut [f32]) -> Result<(), Error> {
-    let eps = cfg.bn_eps;
     for layer in plan.layers() {
-        let weight = tensor_of(st, layer, ".weight")?;
         let (wo, bo) = (layer.w_off, layer.b_off);
         let (wl, bl) = (layer.weight_len(), layer.bias_len());
         let (Some(wdst), Some(bdst)) = (w.get_mut(wo..wo + wl), b.get_mut(bo..bo + bl)) else {
             return Err(Error::internal("pack: weight stores shorter than the plan"));
         };
-        let co = layer.c_out;
-        if layer.kind == LayerKind::ConvBias {
-            let bias = tensor_of(st, layer, ".bias")?;
-            for (i, d) in wdst.iter_mut().enumerate() {
-                *d = T::from_f32(weight.get_f32(i).unwrap_or(0.0));
-            }
-            for (i, d) in bdst.iter_mut().enumerate() {
-                *d = bias.get_f32(i).unwrap_or(0.0);
-            }
-            continue;
-        }
-        let g = tensor_of(st, layer, ".bn.weight")?;
-        let beta = tensor_of(st, layer, ".bn.bias")?;
-        let mean = tensor_of(st, layer, ".bn.running_mean")?;
-        let var = tensor_of(st, layer, ".bn.running_var")?;
-        let scale = |c: usize| {
-            let gv = g.get_f32(c).unwrap_or(0.0);
-            let vv = var.get_f32(c).unwrap_or(1.0);
-            gv / libm::sqrtf(vv + eps)
-        };
-        let kp = match layer.kind {
-            LayerKind::KpConvBn { kernel_points } => Some(kernel_points),
-            _ => None,
-        };
-        let (per_out, co1) = (wl.checked_div(co).unwrap_or(0), co.max(1));
-        for (i, d) in wdst.iter_mut().enumerate() {
-            // The file's element for packed element i, and its output channel. A Linear's
-            // weights are stored transposed, `[c_in, c_out]`, so that its outputs are computed
-            // side by side (`nn/linear.rs`); the others keep the file's layout.
-            let (src, c) = match layer.kind {
-                LayerKind::LinearBn => ((i % co1) * per_out + i / co1, i % co1),
-                LayerKind::KpConvBn { .. } => (i, i % co1),
-                _ => (i, i / per_out.max(1)),
-            };
-            *d = T::from_f32(weight.get_f32(src).unwrap_or(0.0) * scale(c));
-        }
-        for c in 0..co {
-            if let Some(d) = bdst.get_mut(c) {
-                *d = beta.get_f32(c).unwrap_or(0.0) - mean.get_f32(c).unwrap_or(0.0) * scale(c);
-            }
-        }
-        if let Some(kpn) = kp {
-            let pts = tensor_of(st, layer, ".kernel_points")?;
-            for i in 0..2 * kpn {
-                if let Some(d) = bdst.get_mut(co + i) {
-                    *d = pts.get_f32(i).unwrap_or(0.0);
+        fold::<T>(
+            cfg.bn_eps,
+            layer,
+            st,
+            &mut |i, v| {
+                if let Some(d) = wdst.get_mut(i) {
+                    *d = v;
                 }
-            }
+            },
+            &mut |i, v| {
+                if let Some(d) = bdst.get_mut(i) {
+                    *d = v;
+                }
+            },
+        )?;
+    }
+    Ok(())
+}
+
+/// `layer`'s packed values, BatchNorm folded in: `w(i, v)` for packed weight `i` (rounded to
+/// `T`), `b(i, v)` for its bias `i < c_out` and then its kernel points. A folded value that is
+/// not finite in `T` (e.g. a tiny BN variance, or F32 weights that overflow F16) is
+/// `InvalidModel { fault: NonFinite }` naming the layer's `.weight` or `.bn.bias`: the file's
+/// values are finite (`check`), the detector's must be too, so no input turns them into NaN
+/// detections.
+fn fold<T: Elem>(
+    eps: f32,
+    layer: &Layer,
+    st: &SafeTensors<'_>,
+    w: &mut dyn FnMut(usize, T),
+    b: &mut dyn FnMut(usize, f32),
+) -> Result<(), Error> {
+    let finite = |v: f32, suffix: &str| {
+        if v.is_finite() {
+            Ok(v)
+        } else {
+            let mut n = layer.prefix();
+            n.push(suffix);
+            Err(Error::model(ModelFault::NonFinite, n.as_str()))
+        }
+    };
+    let weight = tensor_of(st, layer, ".weight")?;
+    let (wl, bl, co) = (layer.weight_len(), layer.bias_len(), layer.c_out);
+    if layer.kind == LayerKind::ConvBias {
+        let bias = tensor_of(st, layer, ".bias")?;
+        for i in 0..wl {
+            let v = T::from_f32(weight.get_f32(i).unwrap_or(0.0));
+            finite(v.to_f32(), ".weight")?;
+            w(i, v);
+        }
+        for i in 0..bl {
+            b(i, bias.get_f32(i).unwrap_or(0.0));
+        }
+        return Ok(());
+    }
+    let g = tensor_of(st, layer, ".bn.weight")?;
+    let beta = tensor_of(st, layer, ".bn.bias")?;
+    let mean = tensor_of(st, layer, ".bn.running_mean")?;
+    let var = tensor_of(st, layer, ".bn.running_var")?;
+    let scale = |c: usize| {
+        let gv = g.get_f32(c).unwrap_or(0.0);
+        let vv = var.get_f32(c).unwrap_or(1.0);
+        gv / libm::sqrtf(vv + eps)
+    };
+    let (per_out, co1) = (wl.checked_div(co).unwrap_or(0), co.max(1));
+    for i in 0..wl {
+        // The file's element for packed element i, and its output channel. A Linear's
+        // weights are stored transposed, `[c_in, c_out]`, so that its outputs are computed
+        // side by side (`nn/linear.rs`); the others keep the file's layout.
+        let (src, c) = match layer.kind {
+            LayerKind::LinearBn => ((i % co1) * per_out + i / co1, i % co1),
+            LayerKind::KpConvBn { .. } => (i, i % co1),
+            _ => (i, i / per_out.max(1)),
+        };
+        let v = T::from_f32(weight.get_f32(src).unwrap_or(0.0) * scale(c));
+        finite(v.to_f32(), ".weight")?;
+        w(i, v);
+    }
+    for c in 0..co {
+        b(c, finite(beta.get_f32(c).unwrap_or(0.0) - mean.get_f32(c).unwrap_or(0.0) * scale(c), ".bn.bias")?);
+    }
+    if let LayerKind::KpConvBn { kernel_points } = layer.kind {
+        let pts = tensor_of(st, layer, ".kernel_points")?;
+        for i in 0..2 * kernel_points {
+            b(co + i, pts.get_f32(i).unwrap_or(0.0));
         }
     }
     Ok(())

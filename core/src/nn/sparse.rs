@@ -152,8 +152,9 @@ pub fn background<T: Elem>(
 
 /// `dst[..len]` = `src[..len]` with its mask (`cells`) and the background of `channels`.
 pub fn copy(src: View<'_>, len: usize, cells: usize, channels: usize, dst: &mut Map<'_>, ex: Exec<'_>) {
-    if let (Some(d), Some(v)) = (dst.x.get_mut(..len), src.x.get(..len)) {
-        d.copy_from_slice(v);
+    match (dst.x.get_mut(..len), src.x.get(..len)) {
+        (Some(d), Some(v)) => d.copy_from_slice(v),
+        _ => debug_assert!(false, "sparse::copy: a map shorter than the plan's"),
     }
     if ex.sparse {
         match (dst.mask.get_mut(..cells), src.mask.get(..cells)) {
@@ -161,7 +162,11 @@ pub fn copy(src: View<'_>, len: usize, cells: usize, channels: usize, dst: &mut 
                 d.copy_from_slice(v);
                 dst.bg.iter_mut().zip(src.bg.iter()).take(channels).for_each(|(d, v)| *d = *v);
             }
-            _ => dst.mask.fill(1),
+            _ => {
+                debug_assert!(false, "sparse::copy: a mask or background shorter than the plan's");
+                // Release builds: every cell computed, so the result stays exact.
+                dst.mask.fill(1);
+            }
         }
     }
 }
@@ -169,13 +174,18 @@ pub fn copy(src: View<'_>, len: usize, cells: usize, channels: usize, dst: &mut 
 /// Appends `g` (`[c, cells]`, e.g. the next scale's grid) as channels `at ..` of `dst`: its
 /// marks join `dst`'s, its background is appended.
 pub fn concat<I: Elem>(g: View<'_, I>, c: usize, cells: usize, at: usize, dst: &mut Map<'_>, ex: Exec<'_>) {
-    if let Some(tail) = dst.x.get_mut(at * cells..(at + c) * cells) {
-        for (d, v) in tail.iter_mut().zip(g.x.iter()) {
-            *d = v.to_f32();
+    match dst.x.get_mut(at * cells..(at + c) * cells) {
+        Some(tail) => {
+            for (d, v) in tail.iter_mut().zip(g.x.iter()) {
+                *d = v.to_f32();
+            }
         }
+        None => debug_assert!(false, "sparse::concat: the map shorter than its channels"),
     }
     if ex.sparse {
         if g.mask.len() < cells || g.bg.len() < c || dst.bg.len() < at + c {
+            debug_assert!(false, "sparse::concat: a mask or background shorter than the plan's");
+            // Release builds: every cell computed, so the result stays exact.
             dst.mask.fill(1);
             return;
         }

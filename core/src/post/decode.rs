@@ -83,27 +83,43 @@ pub fn decode(
     // `m` only grows where `keys[m]` exists.
     let keys = prefix_mut(keys, m, "decode: more candidates than keys");
     keys.sort_unstable();
-    let top = m.min(cfg.pre_nms_top_k as usize).min(boxes.len() / 5);
-    stats.boxes_before_nms = top as u32;
-    let group_of =
-        |class: usize| cfg.groups().iter().position(|gr| (class as u32) < gr.first_class + gr.num_classes).unwrap_or(0);
-    for (k, b) in keys.iter().take(top).zip(boxes.chunks_exact_mut(5)) {
-        let idx = (*k & 0xFFFF_FFFF) as usize;
+    let cut = m.min(cfg.pre_nms_top_k as usize).min(boxes.len() / 5);
+    let group_of = |class: usize| {
+        cfg.groups().iter().position(|gr| (class as u32) < gr.first_class.saturating_add(gr.num_classes))
+    };
+    // Decodes the `cut` best candidates, keeping (compacted in place, in score order) those
+    // with a finite box: a NaN or ∞ regression output is never a detection.
+    // In bounds: top ≤ j < cut ≤ m = keys.len() and 5 · cut ≤ boxes.len().
+    let mut top = 0usize;
+    for j in 0..cut {
+        let k = keys[j];
+        let idx = (k & 0xFFFF_FFFF) as usize;
         let (cell, class) = (idx / nc.max(1), idx % nc.max(1));
-        let gi = group_of(class);
-        let Some(grp) = cfg.groups.get(gi) else { continue };
+        let Some((gi, grp)) = group_of(class).and_then(|gi| Some((gi, cfg.groups.get(gi)?))) else {
+            debug_assert!(false, "decode: class {class} in no group of a validated config");
+            continue;
+        };
         let mut r = [0.0f32; REG_OUTPUTS];
         for (o, v) in r.iter_mut().enumerate() {
             let raw = reg.get((gi * REG_OUTPUTS + o) * plane + cell).copied().unwrap_or(0.0);
             *v = raw * grp.reg_std[o] + grp.reg_mean[o];
         }
         let (ix, iy) = (cell % hw.max(1), cell / hw.max(1));
-        b[0] = g.x_min + (ix as f32 + 0.5) * stride + r[2];
-        b[1] = g.y_min + (iy as f32 + 0.5) * stride + r[3];
-        b[2] = libm::atan2f(r[1], r[0]);
-        b[3] = libm::expf(r[5].clamp(-8.0, 8.0));
-        b[4] = libm::expf(r[4].clamp(-8.0, 8.0));
+        let b = [
+            g.x_min + (ix as f32 + 0.5) * stride + r[2],
+            g.y_min + (iy as f32 + 0.5) * stride + r[3],
+            libm::atan2f(r[1], r[0]),
+            libm::expf(r[5].clamp(-8.0, 8.0)),
+            libm::expf(r[4].clamp(-8.0, 8.0)),
+        ];
+        if !b.iter().all(|v| v.is_finite()) {
+            continue;
+        }
+        keys[top] = k;
+        boxes[5 * top..5 * top + 5].copy_from_slice(&b);
+        top += 1;
     }
+    stats.boxes_before_nms = top as u32;
     let keys = &*keys;
     let boxes = &*boxes;
     let class_of = |i: usize| keys.get(i).map(|k| ((k & 0xFFFF_FFFF) as usize % nc.max(1)) as u32);
@@ -114,7 +130,10 @@ pub fn decode(
     let kept = nms_with(top, &class_of, &box_of, cfg.nms_iou, keep.split_at_mut(cap).0);
     for (o, &i) in out.iter_mut().zip(keep.iter().take(kept)) {
         let i = i as usize;
-        let (Some(k), Some(b)) = (keys.get(i), boxes.get(5 * i..5 * i + 5)) else { continue };
+        let (Some(k), Some(b)) = (keys.get(i), boxes.get(5 * i..5 * i + 5)) else {
+            debug_assert!(false, "decode: NMS kept candidate {i} beyond the decoded ones");
+            continue;
+        };
         *o = Detection {
             x: b[0],
             y: b[1],

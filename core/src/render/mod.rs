@@ -21,11 +21,16 @@ pub fn mark(anchors: &Anchors<'_>, mask: &mut [u8]) {
 pub fn scatter<T: Elem>(anchors: &Anchors<'_>, rows: &[T], c: usize, map: &mut [T]) {
     let hw = map.len() / c.max(1);
     for (a, &cell) in anchors.cell.iter().enumerate().take(anchors.len) {
-        let Some(src) = rows.get(a * c..a * c + c) else { break };
+        let Some(src) = rows.get(a * c..a * c + c) else {
+            debug_assert!(false, "scatter: anchor features shorter than anchors x c");
+            break;
+        };
         for (ch, v) in src.iter().enumerate() {
-            if let Some(d) = map.get_mut(ch * hw + cell as usize) {
-                *d = *v;
-            }
+            let Some(d) = map.get_mut(ch * hw + cell as usize) else {
+                debug_assert!(false, "scatter: anchor cell {cell} beyond the map");
+                break;
+            };
+            *d = *v;
         }
     }
 }

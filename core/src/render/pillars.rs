@@ -34,7 +34,10 @@ pub fn render_pillars<T: Elem>(
         .fill(T::default());
     for (i, p) in pos.chunks_exact(2).enumerate().take(point_anchor.len()) {
         let a = point_anchor.get(i).copied().unwrap_or(u32::MAX) as usize;
-        let (Some(&cell), Some(m)) = (anchors.cell.get(a), anchors.centroid.get(2 * a..2 * a + 2)) else { continue };
+        let (Some(&cell), Some(m)) = (anchors.cell.get(a), anchors.centroid.get(2 * a..2 * a + 2)) else {
+            debug_assert!(false, "render_pillars: point {i} without its anchor");
+            continue;
+        };
         let centre = anchor_of(grid, scale, cell as usize % w, cell as usize / w);
         let inp = input
             .get_mut(..cp + 4)
@@ -47,7 +50,10 @@ pub fn render_pillars<T: Elem>(
             e.copy_from_slice(&extra);
         }
         linear_relu(inp, layer, out);
-        let Some(dst) = anchor_feat.get_mut(a * c..a * c + c) else { continue };
+        let Some(dst) = anchor_feat.get_mut(a * c..a * c + c) else {
+            debug_assert!(false, "render_pillars: anchor {a} beyond the anchor features");
+            continue;
+        };
         for (d, v) in dst.iter_mut().zip(out.iter()) {
             if *v > d.to_f32() {
                 *d = T::from_f32(*v);
