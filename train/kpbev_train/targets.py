@@ -47,6 +47,10 @@ def raw_targets(cfg: Config, boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray,
         if not take.any():
             continue
         best[g][take] = d2[take]
+        # The cell now belongs to this box: positive for its class only, within the group
+        # (a nearer box of another class of the group takes the cell from the farther one).
+        first = cfg.groups[g].first_class
+        cls[first:first + cfg.groups[g].classes, take] = 0.0
         cls[c][take] = 1.0
         pos[g][take] = True
         vals = [np.cos(yaw), np.sin(yaw), x - cx, y - cy, np.log(width), np.log(length)]

@@ -5,8 +5,9 @@ import math
 import numpy as np
 import torch
 
-from kpbev_train.config import reduced
+from kpbev_train.config import preset, reduced
 from kpbev_train.model import KpbevNet
+from kpbev_train.positives import positives_per_box
 from kpbev_train.targets import head_centres, raw_targets
 from kpbev_train.train import augment, fit_statistics, load_astyx, train_steps
 
@@ -20,6 +21,34 @@ def test_targets_mark_cells_inside_the_box():
     assert cls[0, 5, 7] == 1 and pos[0].sum() == cls[0].sum() == 3  # 3 cells of 2 m along x
     assert reg[2, 5, 7] == 0.0 and math.isclose(reg[5, 5, 7], math.log(4.5), rel_tol=1e-6)
     assert math.isclose(reg[2, 5, 8], -2.0, rel_tol=1e-6)  # dx from the next cell's centre
+
+
+def test_a_nearer_box_of_another_class_takes_the_cell():
+    cfg = preset("kpbev-ss", grid="nuscenes")
+    cx, cy = head_centres(cfg)
+    x, y = float(cx[40, 40]), float(cy[40, 40])
+    g = cfg.groups[1]  # four classes in one head
+    a, b = g.first_class, g.first_class + 1
+    # Two overlapping boxes of two classes of the group: b's centre is nearer cell (40, 40).
+    cls, reg, pos = raw_targets(cfg, np.array([[a, x - 1.5, y, 0.0, 6.0, 3.0], [b, x + 0.2, y, 0.0, 6.0, 3.0]]))
+    assert cls[b, 40, 40] == 1 and cls[a, 40, 40] == 0
+    assert cls[:, pos[1]].sum(0).max() == 1  # every positive cell is positive for one class
+    assert math.isclose(reg[1 * 6 + 2, 40, 40], 0.2, abs_tol=1e-5)  # to b's centre, not a's
+    # The other order of the boxes gives the same targets.
+    cls2, reg2, pos2 = raw_targets(cfg, np.array([[b, x + 0.2, y, 0.0, 6.0, 3.0], [a, x - 1.5, y, 0.0, 6.0, 3.0]]))
+    assert np.array_equal(cls, cls2) and np.array_equal(reg, reg2) and np.array_equal(pos, pos2)
+
+
+def test_positives_per_box_counts_the_cells_a_box_owns():
+    cfg = preset("kpbev-ss")
+    cx, cy = head_centres(cfg)
+    x, y = float(cx[5, 7]), float(cy[5, 7])
+    # At a cell centre along x: 3 cells (2 m apart, 4.5 m long). Centred between two rows of
+    # cells, 1.8 m wide: the rows are 1 m from its axis, none inside. The first box's
+    # neighbour, overlapping its cells, nearer to one of them: takes it.
+    boxes = np.array([[0, x, y, 0.0, 4.5, 1.8], [0, x, y + 21.0, 0.0, 4.5, 1.8], [0, x + 2.9, y, 0.0, 4.5, 1.8]])
+    assert list(positives_per_box(cfg, boxes)) == [2, 0, 2]
+    assert list(positives_per_box(cfg, boxes[:1])) == [3]
 
 
 def test_augment_moves_points_and_boxes_together():
