@@ -24,6 +24,21 @@ fn brute(pos: &[f32], q: [f32; 2], r: f32, cap: usize) -> Vec<u32> {
     idx
 }
 
+/// Builds the index of `pos` (cells of `r` from `origin`) and checks every point's query, with
+/// room for `cap` neighbours, against [`brute`]: the list and whether it was truncated.
+fn check_every_query(pos: &[f32], origin: [f32; 2], r: f32, cap: usize, what: &str) {
+    let n = pos.len() / 2;
+    let mut bufs = IndexBufs::new(n);
+    let idx = RadiusIndex::build(bufs.buffers(), pos, n, origin, r);
+    let (mut cand, mut out) = (vec![0u64; n], vec![0u32; cap]);
+    for qi in 0..n {
+        let q = [pos[2 * qi], pos[2 * qi + 1]];
+        let (k, trunc) = idx.query(pos, q, &mut cand, &mut out);
+        assert_eq!(&out[..k], &brute(pos, q, r, cap)[..], "{what}, query {qi}");
+        assert_eq!(trunc, brute(pos, q, r, usize::MAX).len() > cap, "{what}, query {qi}");
+    }
+}
+
 #[test]
 fn matches_brute_force_with_cap_and_ties() {
     let mut rng = Rng::new(0x1234_5678);
@@ -42,19 +57,7 @@ fn matches_brute_force_with_cap_and_ties() {
             }
         }
         let r = 0.5 + (trial % 5) as f32;
-        let cap = 1 + trial % 9;
-        let mut bufs = IndexBufs::new(n);
-        let idx = RadiusIndex::build(bufs.buffers(), &pos, n, [-10.0, -10.0], r);
-        let mut cand = vec![0u64; n];
-        let mut out = vec![0u32; cap];
-        for qi in 0..n {
-            let q = [pos[2 * qi], pos[2 * qi + 1]];
-            let (k, trunc) = idx.query(&pos, q, &mut cand, &mut out);
-            let want = brute(&pos, q, r, cap);
-            assert_eq!(&out[..k], &want[..], "trial {trial} query {qi}");
-            let all = brute(&pos, q, r, usize::MAX).len();
-            assert_eq!(trunc, all > cap);
-        }
+        check_every_query(&pos, [-10.0, -10.0], r, 1 + trial % 9, &format!("trial {trial}"));
     }
 }
 
@@ -62,17 +65,8 @@ fn matches_brute_force_with_cap_and_ties() {
 fn a_point_at_exactly_the_radius_is_a_neighbour() {
     // An integer lattice: many points lie at exactly 1, 2 or sqrt(2) from a lattice query.
     let pos: Vec<f32> = (0..49).flat_map(|i| [(i % 7) as f32, (i / 7) as f32]).collect();
-    let n = pos.len() / 2;
     for (r, cap) in [(1.0, 64), (2.0, 64), (2.0, 6), (2f32.sqrt(), 64)] {
-        let mut bufs = IndexBufs::new(n);
-        let idx = RadiusIndex::build(bufs.buffers(), &pos, n, [0.0, 0.0], r);
-        let (mut cand, mut out) = (vec![0u64; n], vec![0u32; cap]);
-        for qi in 0..n {
-            let q = [pos[2 * qi], pos[2 * qi + 1]];
-            let (k, trunc) = idx.query(&pos, q, &mut cand, &mut out);
-            assert_eq!(&out[..k], &brute(&pos, q, r, cap)[..], "r {r} query {qi}");
-            assert_eq!(trunc, brute(&pos, q, r, usize::MAX).len() > cap);
-        }
+        check_every_query(&pos, [0.0, 0.0], r, cap, &format!("r {r} cap {cap}"));
     }
 }
 
@@ -82,17 +76,9 @@ fn a_radius_too_small_for_the_cells_saturates_without_overflow() {
     // wrap to the far side (no overflow in debug builds) and alias other points' cells, which
     // the distance test then rejects.
     let pos = [1.0f32, 1.0, 1.0, 1.0, -3.0, 2.0, 50.0, -40.0, -7.0, -7.0];
-    let n = pos.len() / 2;
-    let r = 1e-20;
-    let mut bufs = IndexBufs::new(n);
-    let idx = RadiusIndex::build(bufs.buffers(), &pos, n, [0.0, 0.0], r);
-    let (mut cand, mut out) = (vec![0u64; n], vec![0u32; n]);
-    for qi in 0..n {
-        let q = [pos[2 * qi], pos[2 * qi + 1]];
-        let (k, _) = idx.query(&pos, q, &mut cand, &mut out);
-        assert_eq!(&out[..k], &brute(&pos, q, r, n)[..], "query {qi}");
-    }
-    assert_eq!(idx.query(&pos, [1.0, 1.0], &mut cand, &mut out), (2, false));
+    check_every_query(&pos, [0.0, 0.0], 1e-20, 8, "r 1e-20");
+    // The twin points find each other.
+    assert_eq!(brute(&pos, [1.0, 1.0], 1e-20, 8), [0, 1]);
 }
 
 /// The query at (0.5, 0.5) of an index over `pos` whose cell table has `slots` slots.
