@@ -125,7 +125,7 @@ pub fn bench(model: &[u8], input: &Input, o: Options) -> Result<String, String> 
     let caps = input.caps;
     let need = arena_bytes(model, &caps).map_err(|e| e.to_string())?;
     let pts = &input.frames;
-    let mut arena = vec![0u8; need];
+    let mut arena = crate::arena::zeroed(need)?;
     let clock = Mono(Instant::now());
     let two = if two_threads { Some(crate::threads::TwoThreads::new()?) } else { None };
     let mut det = Detector::new(model, &caps, &mut arena).map_err(|e| e.to_string())?;

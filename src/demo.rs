@@ -90,7 +90,7 @@ pub fn run(
     let (name, model, random) = demo_model(models_dir)?;
     let caps = astyx::CAPACITIES;
     let need = arena_bytes(&model, &caps).map_err(|e| format!("{name}: {e}"))?;
-    let mut arena = vec![0u8; need];
+    let mut arena = crate::arena::zeroed(need)?;
     let clock = Mono(Instant::now());
     let mut det = Detector::new(&model, &caps, &mut arena).map_err(|e| format!("{name}: {e}"))?;
     det.set_clock(&clock);
@@ -292,7 +292,7 @@ fn car_report(
     let mut gt = Submission::default();
     let mut pred = Submission::default();
     for (&id, (_, dets)) in ids.iter().zip(detections) {
-        let one = astyx_ground_truth(root, id..id + 1, extent)?;
+        let one = astyx_ground_truth(root, [id], extent)?;
         gt.results.extend(one.results);
         let token = astyx_token(id);
         pred.add_boxes(&token, dets.iter().map(|d| to_box(&token, d, "car", &Pose::IDENTITY)).collect());

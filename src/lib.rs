@@ -3,6 +3,7 @@
 //! The std tools around [`kpbev_core`]: writing model files (random-weight models for tests
 //! and demos), reading datasets (Astyx HiRes2019), and the `kpbev` command line.
 
+pub mod arena;
 pub mod astyx;
 pub mod bench;
 pub mod canvas;

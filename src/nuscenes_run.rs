@@ -37,7 +37,7 @@ pub fn detect_timed(
     let clock = Mono(std::time::Instant::now());
     let caps = capacities(filters);
     let need = arena_bytes(model, &caps).map_err(|e| e.to_string())?;
-    let mut arena = vec![0u8; need];
+    let mut arena = crate::arena::zeroed(need)?;
     let mut det = Detector::new(model, &caps, &mut arena).map_err(|e| e.to_string())?;
     det.set_clock(&clock);
     let mut times = Vec::new();

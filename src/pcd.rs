@@ -86,7 +86,7 @@ pub fn parse(bytes: &[u8]) -> Result<Vec<PcdPoint>, String> {
     }
     let n = points.ok_or("no POINTS line")?;
     let body = &bytes[pos..];
-    if body.len() < n * POINT_BYTES {
+    if n.checked_mul(POINT_BYTES).is_none_or(|need| body.len() < need) {
         return Err(format!("{} data bytes for {n} points of {POINT_BYTES}", body.len()));
     }
     let mut out = Vec::with_capacity(n);
@@ -127,4 +127,30 @@ pub fn parse(bytes: &[u8]) -> Result<Vec<PcdPoint>, String> {
 pub fn read(path: &Path) -> Result<Vec<PcdPoint>, String> {
     let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
     parse(&bytes).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A header of the nuScenes radar layout claiming `points` points.
+    fn header(points: &str) -> Vec<u8> {
+        format!(
+            "VERSION 0.7\nFIELDS {FIELDS}\nSIZE 4 4 4 1 2 4 4 4 4 4 1 1 1 1 1 1 1 1\nHEIGHT 1\nPOINTS {points}\nDATA binary\n"
+        )
+        .into_bytes()
+    }
+
+    #[test]
+    fn a_point_count_beyond_the_body_is_an_error_not_an_overflow() {
+        for points in ["3", "428994048225803526", &usize::MAX.to_string()] {
+            let mut b = header(points);
+            b.extend_from_slice(&[0u8; 2]);
+            let e = parse(&b).unwrap_err();
+            assert!(e.contains("data bytes"), "POINTS {points}: {e}");
+        }
+        let mut b = header("1");
+        b.extend_from_slice(&[0u8; POINT_BYTES]);
+        assert_eq!(parse(&b).unwrap().len(), 1);
+    }
 }

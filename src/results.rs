@@ -59,10 +59,20 @@ pub fn astyx_token(id: u32) -> String {
     format!("{id:06}")
 }
 
+/// The frame of an Astyx sample token: exactly six ASCII digits (`astyx_token`'s form; "331",
+/// "+00331" or a 7-digit id is None, since no ground truth is stored under it).
+pub fn astyx_id(token: &str) -> Option<u32> {
+    (token.len() == 6 && token.bytes().all(|b| b.is_ascii_digit())).then(|| token.parse().ok()).flatten()
+}
+
 /// Astyx labels of `frames` as ground truth: `Car` → `car`, only boxes whose centre lies in
 /// `[x_min, x_max) × [y_min, y_max)` (the model's grid). Other classes are left out (the
 /// Astyx benchmark of this project is car AP). Every frame gets an entry, empty or not.
-pub fn astyx_ground_truth(root: &Path, frames: std::ops::Range<u32>, extent: [f32; 4]) -> Result<Submission, String> {
+pub fn astyx_ground_truth(
+    root: &Path,
+    frames: impl IntoIterator<Item = u32>,
+    extent: [f32; 4],
+) -> Result<Submission, String> {
     let mut gt = Submission::default();
     for id in frames {
         let objs = astyx::read_objects(root, id).map_err(|e| e.to_string())?;
@@ -91,6 +101,15 @@ pub fn astyx_ground_truth(root: &Path, frames: std::ops::Range<u32>, extent: [f3
 mod tests {
     use super::*;
     use kpbev_core::{Config, GridKind, Preset, Size};
+
+    #[test]
+    fn astyx_ids_are_six_digits() {
+        assert_eq!(astyx_id("000331"), Some(331));
+        assert_eq!(astyx_id(&astyx_token(999_999)), Some(999_999));
+        for bad in ["331", "+00331", "0003310", "4294967295", "00033a", "", "-00001"] {
+            assert_eq!(astyx_id(bad), None, "{bad:?}");
+        }
+    }
 
     #[test]
     fn unknown_class_id_is_an_error() {

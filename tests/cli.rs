@@ -119,6 +119,36 @@ fn closed_pipe_is_a_quiet_exit() {
     }
 }
 
+#[test]
+fn detect_writes_its_file_when_the_printout_pipe_closes() {
+    let Some(root) = astyx_root() else { return };
+    let d = scratch("pipe");
+    let m = d.join("m.safetensors");
+    let new = ["model", "new", "--preset", "pointpillars-ss", "--grid", "astyx", "--compact", "--out", s(&m)];
+    assert!(kpbev(&new).0);
+    let pred = d.join("pred.json");
+    // Closed before the first frame is printed (`kpbev detect ... | true`).
+    let mut child = Command::new(env!("CARGO_BIN_EXE_kpbev"))
+        .args(["detect", "--model", s(&m), "--astyx", s(&root), "--frames", "320..323", "--out", s(&pred)])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("run kpbev");
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let sub = kpbev::eval::Submission::load(&pred).expect("--out written");
+    assert_eq!(sub.results.len(), 3);
+    // Sample tokens that are not six digits have no ground truth under them: an error, not
+    // an AP of 0.
+    let text = std::fs::read_to_string(&pred).unwrap().replace("\"000321\"", "\"321\"");
+    let bad = d.join("bad.json");
+    std::fs::write(&bad, text).unwrap();
+    let (ok, _, err) = kpbev(&["eval", "--astyx", s(&root), "--pred", s(&bad), "--out", s(&d.join("r.json"))]);
+    assert!(!ok && err.contains("\"321\" is not an Astyx frame id"), "{err}");
+}
+
 /// Every subcommand's --help shows an example.
 #[test]
 fn help_has_examples() {

@@ -98,14 +98,7 @@ pub fn astyx_ground_truth<'py>(py: Python<'py>, root: PathBuf, frames: Vec<u32>)
     let g = Config::preset(Preset::KpbevMs, GridKind::Astyx, Size::Paper).grid;
     let extent = [g.x_min, g.x_max, g.y_min, g.y_max];
     let sub = py
-        .detach(|| -> Result<_, String> {
-            let mut gt = kpbev::eval::Submission::default();
-            for id in frames {
-                let one = kpbev::results::astyx_ground_truth(&root, id..id + 1, extent)?;
-                gt.results.extend(one.results);
-            }
-            Ok(gt)
-        })
+        .detach(|| kpbev::results::astyx_ground_truth(&root, frames, extent))
         .map_err(|e| read_err(&root, e))?;
     py.import("json")?.call_method1("loads", (sub.to_json(),))
 }

@@ -104,10 +104,12 @@ impl PyDetector {
     ) -> PyResult<Self> {
         let caps = capacities(max_sensors, sweeps_per_sensor, max_points_per_sweep, max_detections);
         let model: &[u8] = &model_bytes;
+        let need = py.detach(|| kpbev_core::arena_bytes(model, &caps)).map_err(core_err)?;
+        // Too much for the machine is Python's MemoryError, not an abort of the interpreter.
+        let arena = kpbev::arena::zeroed(need).map_err(pyo3::exceptions::PyMemoryError::new_err)?;
         let built = py.detach(|| -> Result<_, CoreError> {
-            let need = kpbev_core::arena_bytes(model, &caps)?;
             let owned = OwnedTryBuilder {
-                arena: vec![0u8; need],
+                arena,
                 det_builder: |arena: &mut Vec<u8>| -> Result<Detector<'_>, CoreError> {
                     let mut d = Detector::new(model, &caps, arena.as_mut_slice())?;
                     d.set_clock(&CLOCK);
@@ -115,9 +117,9 @@ impl PyDetector {
                 },
             }
             .try_build()?;
-            Ok((owned, need))
+            Ok(owned)
         });
-        let (owned, need) = built.map_err(core_err)?;
+        let owned = built.map_err(core_err)?;
         let (class_names, precision, config_json) = owned.with_det(|d| {
             let cfg = d.config();
             let names = (0..cfg.num_classes).map(|i| cfg.class_name(i).unwrap_or("").to_string()).collect();
@@ -150,6 +152,7 @@ impl PyDetector {
     #[pyo3(signature = (sensor, t_us, sensor_to_ego, ego_to_world, points))]
     fn push_sweep(
         &self,
+        py: Python<'_>,
         sensor: u32,
         t_us: u64,
         sensor_to_ego: Option<&Bound<'_, PyAny>>,
@@ -159,16 +162,20 @@ impl PyDetector {
         let s2e = pose_arg(sensor_to_ego, InputFault::SensorPose, "sensor_to_ego")?;
         let e2w = pose_arg(ego_to_world, InputFault::EgoPose, "ego_to_world")?;
         let pts = points_arg(points)?;
-        let mut g = self.lock();
-        g.owned.with_det_mut(|d| d.push_sweep(sensor, t_us, &s2e, &e2w, &pts)).map_err(core_err)?;
-        let keep = self.caps.sweeps_per_sensor as usize;
-        if let Some(ring) = g.held.get_mut(sensor as usize) {
-            ring.push_back(pts.len());
-            while ring.len() > keep {
-                ring.pop_front();
+        // The lock is waited for without the GIL (a `detect` on another thread may hold it).
+        py.detach(|| {
+            let mut g = self.lock();
+            g.owned.with_det_mut(|d| d.push_sweep(sensor, t_us, &s2e, &e2w, &pts))?;
+            let keep = self.caps.sweeps_per_sensor as usize;
+            if let Some(ring) = g.held.get_mut(sensor as usize) {
+                ring.push_back(pts.len());
+                while ring.len() > keep {
+                    ring.pop_front();
+                }
             }
-        }
-        Ok(())
+            Ok(())
+        })
+        .map_err(core_err)
     }
 
     /// detect(t_us, ego_to_world) -> numpy structured array of DETECTION_DTYPE
@@ -201,11 +208,14 @@ impl PyDetector {
     ///
     /// Forgets every stored sweep (the weights and capacities stay); the next ``detect`` sees
     /// an empty frame, and ``stats()`` reads 0.
-    fn reset(&self) -> PyResult<()> {
-        let mut g = self.lock();
-        g.owned.with_det_mut(|d| d.reset()).map_err(core_err)?;
-        g.held.iter_mut().for_each(VecDeque::clear);
-        Ok(())
+    fn reset(&self, py: Python<'_>) -> PyResult<()> {
+        py.detach(|| {
+            let mut g = self.lock();
+            g.owned.with_det_mut(|d| d.reset())?;
+            g.held.iter_mut().for_each(VecDeque::clear);
+            Ok(())
+        })
+        .map_err(core_err)
     }
 
     /// stats() -> dict
@@ -219,12 +229,15 @@ impl PyDetector {
     /// ``heads``, ``nms``, ``total``); plus the detector's ``arena_bytes`` and what it holds
     /// now: ``sweeps_held`` and ``points_held`` (all sensors).
     fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let g = self.lock();
-        let (s, t) = g.owned.with_det(|d| (*d.stats(), *d.stage_times()));
+        let (s, t, sweeps_held, points_held) = py.detach(|| {
+            let g = self.lock();
+            let (s, t) = g.owned.with_det(|d| (*d.stats(), *d.stage_times()));
+            (s, t, g.held.iter().map(VecDeque::len).sum::<usize>(), g.held.iter().flatten().sum::<usize>())
+        });
         let d = PyDict::new(py);
         d.set_item("arena_bytes", self.arena_bytes)?;
-        d.set_item("sweeps_held", g.held.iter().map(VecDeque::len).sum::<usize>())?;
-        d.set_item("points_held", g.held.iter().flatten().sum::<usize>())?;
+        d.set_item("sweeps_held", sweeps_held)?;
+        d.set_item("points_held", points_held)?;
         d.set_item("sweeps_used", s.sweeps_used)?;
         d.set_item("sweeps_outside_window", s.sweeps_outside_window)?;
         d.set_item("points_in", s.points_in)?;

@@ -63,7 +63,8 @@ fn submission_arg(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Submission> {
 ///
 /// The nuScenes detection metric (detection_cvpr_2019), exactly the devkit's and ``kpbev
 /// eval``'s: ``gt`` and ``pred`` are nuScenes-results style submissions (``{"meta": ...,
-/// "results": {sample_token: [box, ...]}}``), each a dict, its JSON text or a path. Both are
+/// "results": {sample_token: [box, ...]}}``), each a dict, its JSON text (a ``str``) or a
+/// path (``pathlib.Path`` or another ``os.PathLike``; a ``str`` is read as JSON). Both are
 /// checked as the devkit's loaders do (class and attribute names, NaNs, at most 500
 /// predictions per sample; ``ValueError`` on a problem). ``no_filter`` turns off the class
 /// range and empty-box filters (use it for Astyx, as ``kpbev eval --astyx`` does). Returns the

@@ -22,7 +22,8 @@ pub struct Args {
     /// Frame range `A..B`, run in order (repeated with --repeat).
     #[arg(long, default_value = "320..400")]
     frames: String,
-    #[arg(long, default_value_t = 1)]
+    /// Times the frame range is run (at least 1).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
     repeat: u32,
     /// Where the CNN runs: `cpu` (the core) or `wgpu` (kpbev-gpu; WGPU_BACKEND and
     /// WGPU_ADAPTER_NAME pick the adapter).
@@ -76,7 +77,7 @@ pub fn run(a: Args, ctx: &Ctx) -> Result<()> {
         out.flush()?;
     }
     let o = kpbev::bench::Options {
-        repeat: a.repeat.max(1),
+        repeat: a.repeat,
         backend: a.backend,
         two_threads: a.threads == 2,
         dense: a.dense,

@@ -54,38 +54,49 @@ fn nuscenes(a: &Args, dataroot: &Path, ctx: &Ctx) -> Result<()> {
     let filters =
         if a.no_radar_filters { kpbev::nuscenes::Filters::Disabled } else { kpbev::nuscenes::Filters::Default };
     let p = ctx.progress("detect (nuScenes keyframes)", 0);
-    let sub =
-        kpbev::nuscenes_run::detect(&bytes, &nusc, filters).msg().with_context(|| a.model.display().to_string())?;
+    let sub = kpbev::nuscenes_run::detect(&bytes, &nusc, filters)
+        .msg()
+        .with_context(|| format!("detect with {} on {}", a.model.display(), dataroot.display()))?;
     p.finish();
-    writeln!(ctx.out(), "{} samples, {} boxes", sub.results.len(), sub.num_boxes())?;
+    // The file first: it is the result, and a closed stdout (`| head`) ends the command.
     let path = a.out.clone().unwrap_or_else(|| PathBuf::from("pred.json"));
     sub.save(&path).msg()?;
     ctx.note(format_args!("wrote {}", path.display()));
+    writeln!(ctx.out(), "{} samples, {} boxes", sub.results.len(), sub.num_boxes())?;
     Ok(())
 }
 
 fn astyx_frames(a: &Args, root: &Path, ctx: &Ctx) -> Result<()> {
-    let ids: Vec<u32> = match &a.frames {
-        Some(r) => parse_range(r)?.collect(),
+    // A range is walked, not collected: `0..4294967295` stops at its first missing frame.
+    let (ids, count): (Box<dyn Iterator<Item = u32>>, usize) = match &a.frames {
+        Some(r) => {
+            let r = parse_range(r)?;
+            let count = r.len();
+            (Box::new(r), count)
+        }
         None => {
             let ids = astyx::frame_ids(root)?;
             if ids.is_empty() {
                 bail!("{}: no frames (NNNNNN.txt)", root.join("radar_6455").display());
             }
-            ids
+            let count = ids.len();
+            (Box::new(ids.into_iter()), count)
         }
     };
     let bytes = read(&a.model)?;
     let model = a.model.display().to_string();
     let caps = astyx::CAPACITIES;
     let need = arena_bytes(&bytes, &caps).context(model.clone())?;
-    let mut arena = vec![0u8; need];
+    let mut arena = kpbev::arena::zeroed(need).msg()?;
     let mut det = Detector::new(&bytes, &caps, &mut arena).context(model)?;
     let mut found = vec![Detection::default(); caps.max_detections as usize];
     let mut sub = kpbev::eval::Submission::default();
-    let p = ctx.progress("detect", ids.len() as u64);
+    let p = ctx.progress("detect", count as u64);
     let mut out = ctx.out();
-    for &id in &ids {
+    // Once stdout is closed (`| head`), the frames still go to `--out`, unprinted; without
+    // `--out` the command ends there, as a closed pipe, quietly.
+    let mut closed: Option<std::io::Error> = None;
+    for id in ids {
         let pts = astyx::read_points(root, id)?;
         det.reset()?;
         det.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, &pts).with_context(|| format!("frame {id:06}"))?;
@@ -103,7 +114,15 @@ fn astyx_frames(a: &Args, root: &Path, ctx: &Ctx) -> Result<()> {
             ));
         }
         sub.add_boxes(&token, boxes);
-        p.suspend(|| out.write_all(text.as_bytes()))?;
+        if closed.is_none() {
+            match p.suspend(|| out.write_all(text.as_bytes())) {
+                Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => closed = Some(e),
+                r => r?,
+            }
+        }
+        if closed.is_some() && a.out.is_none() {
+            break;
+        }
         p.inc();
     }
     p.finish();
@@ -111,5 +130,5 @@ fn astyx_frames(a: &Args, root: &Path, ctx: &Ctx) -> Result<()> {
         sub.save(path).msg()?;
         ctx.note(format_args!("wrote {}", path.display()));
     }
-    Ok(())
+    closed.map_or(Ok(()), |e| Err(e.into()))
 }

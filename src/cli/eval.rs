@@ -29,7 +29,7 @@ pub struct Args {
     /// Predictions (results layout).
     #[arg(long)]
     pred: PathBuf,
-    /// Skip the range and empty-box filters.
+    /// Skip the range and empty-box filters (with --astyx they are always off).
     #[arg(long)]
     no_filter: bool,
     /// REPORT.json to write.
@@ -54,10 +54,13 @@ pub fn run(a: Args, ctx: &Ctx) -> Result<()> {
             let mut gt = Submission::default();
             let bar = ctx.progress("eval (Astyx labels)", p.results.len() as u64);
             for (token, _) in &p.results {
-                let id: u32 = token.parse().with_context(|| {
-                    format!("{}: sample token {token:?} is not an Astyx frame id", a.pred.display())
+                let id = kpbev::results::astyx_id(token).with_context(|| {
+                    format!(
+                        "{}: sample token {token:?} is not an Astyx frame id (six digits: 000331)",
+                        a.pred.display()
+                    )
                 })?;
-                let one = kpbev::results::astyx_ground_truth(root, id..id + 1, kpbev::astyx::EXTENT).msg()?;
+                let one = kpbev::results::astyx_ground_truth(root, [id], kpbev::astyx::EXTENT).msg()?;
                 gt.results.extend(one.results);
                 bar.inc();
             }

@@ -11,7 +11,7 @@ use kpbev_core::internal::pool::Placement;
 use kpbev_core::plan::{Op, Plan, Slot};
 use kpbev_core::{arena_bytes, Capacities, Detector, GridKind, Preset, Size};
 
-use super::{read, write, Ctx};
+use super::{read, write, Ctx, Msg};
 
 /// Model files: make a random-weight one, or describe one.
 #[derive(clap::Args)]
@@ -110,12 +110,13 @@ fn info(a: InfoArgs, ctx: &Ctx) -> Result<()> {
         max_sensors: sensors,
         sweeps_per_sensor: sweeps,
         max_points_per_sweep: points,
-        max_detections: 500,
+        max_detections: kpbev_core::MAX_DETECTIONS_LIMIT,
     };
-    let need = arena_bytes(&bytes, &caps).with_context(|| file.display().to_string())?;
+    let need = arena_bytes(&bytes, &caps)
+        .with_context(|| format!("{} with --sensors {sensors} --sweeps {sweeps} --points {points}", file.display()))?;
     let st = kpbev_core::internal::model::safetensors::SafeTensors::parse(&bytes)
         .with_context(|| file.display().to_string())?;
-    let mut arena = vec![0u8; need];
+    let mut arena = kpbev::arena::zeroed(need).msg()?;
     let det = Detector::new(&bytes, &caps, &mut arena).with_context(|| file.display().to_string())?;
     let mut out = ctx.out();
     writeln!(out, "config: {}", config_json(det.config()))?;

@@ -22,9 +22,9 @@ pub struct Args {
     /// Draw this model's predictions (dashed, with scores).
     #[arg(long)]
     model: Option<PathBuf>,
-    /// Also draw the anchors (non-empty cell centres) of this many scales.
-    #[arg(long, default_value_t = 0)]
-    anchors: usize,
+    /// Also draw the anchors (non-empty cell centres) of this many scales (0..=4).
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u8).range(..=4))]
+    anchors: u8,
     /// Draw only predictions with at least this score.
     #[arg(long, default_value_t = kpbev::demo::MIN_SCORE)]
     min_score: f32,
@@ -52,7 +52,7 @@ pub fn run(a: Args, ctx: &Ctx) -> Result<()> {
         }
         None => (kpbev_core::Config::preset(Preset::KpbevMs, GridKind::Astyx, Size::Paper).grid, Vec::new(), None),
     };
-    if !(a.scale > 0.5 && a.scale <= 40.0) {
+    if !(0.5..=40.0).contains(&a.scale) {
         anyhow::bail!("--scale {} is outside 0.5..=40 pixels per metre", a.scale);
     }
     let scene = kpbev::render::Scene {
@@ -62,7 +62,7 @@ pub fn run(a: Args, ctx: &Ctx) -> Result<()> {
         predictions: &preds,
         min_score: a.min_score,
         all_scores: a.all_scores,
-        anchor_scales: a.anchors,
+        anchor_scales: a.anchors as usize,
         scale: a.scale,
         frame: format!("astyx {frame}"),
         model,

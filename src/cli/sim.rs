@@ -22,7 +22,7 @@ pub fn run(a: Args, ctx: &Ctx) -> Result<()> {
     let p = ctx.progress(&format!("sim ({} scenes)", a.scenes), 0);
     let s = kpbev::sim::simulate_with(&a.out, &kpbev::sim::SimConfig::new(a.scenes, a.seed))
         .msg()
-        .with_context(|| format!("writing {}", a.out.display()))?;
+        .with_context(|| format!("sim into {}", a.out.display()))?;
     p.finish();
     ctx.note(format_args!(
         "wrote {}: {} scenes, {} samples, {} radar files, {} annotations, {} radar points",
