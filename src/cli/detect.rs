@@ -67,7 +67,8 @@ fn nuscenes(a: &Args, dataroot: &Path, ctx: &Ctx) -> Result<()> {
 }
 
 fn astyx_frames(a: &Args, root: &Path, ctx: &Ctx) -> Result<()> {
-    // A range is walked, not collected: `0..4294967295` stops at its first missing frame.
+    // A range is walked, not collected first: `0..4294967295` fails at its first missing frame
+    // instead of allocating 16 GiB of ids.
     let (ids, count): (Box<dyn Iterator<Item = u32>>, usize) = match &a.frames {
         Some(r) => {
             let r = parse_range(r)?;
