@@ -25,7 +25,7 @@ pub struct Args {
     #[arg(long, requires = "version")]
     dataroot: Option<PathBuf>,
     /// nuScenes version, e.g. v1.0-mini.
-    #[arg(long, requires = "dataroot")]
+    #[arg(long, requires = "dataroot", conflicts_with = "astyx")]
     version: Option<String>,
     /// nuScenes: keep every radar point (the devkit's disable_filters()).
     #[arg(long)]

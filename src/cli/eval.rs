@@ -24,7 +24,7 @@ pub struct Args {
     /// nuScenes dataset root: ground truth of the samples the predictions name.
     #[arg(long, requires = "version", conflicts_with_all = ["gt", "astyx"])]
     dataroot: Option<PathBuf>,
-    #[arg(long, requires = "dataroot")]
+    #[arg(long, requires = "dataroot", conflicts_with_all = ["gt", "astyx"])]
     version: Option<String>,
     /// Predictions (results layout).
     #[arg(long)]
