@@ -450,6 +450,13 @@ impl<'a> Iterator for Entries<'a> {
     }
 }
 
+impl Entries<'_> {
+    /// Where the scan stands: the end of the last entry it gave (see `JsonValue::entries_from`).
+    pub(crate) fn position(&self) -> usize {
+        self.0.pos
+    }
+}
+
 impl<'a> JsonValue<'a> {
     /// The kind of the value.
     pub fn kind(&self) -> JsonKind {
@@ -511,6 +518,21 @@ impl<'a> JsonValue<'a> {
         let mut m = self.members();
         m.done |= !m.obj;
         Entries(m)
+    }
+
+    /// The entries of this object after `pos`, a `position` of a scan of its `entries` (any
+    /// other position may read a nested member as an entry: crate-internal for that reason).
+    /// Empty if not an object.
+    pub(crate) fn entries_from(&self, pos: usize) -> Entries<'a> {
+        let obj = self.kind() == JsonKind::Object;
+        let inside = self.start < pos && pos < self.end;
+        Entries(Members { doc: self.doc, pos, obj, first: false, done: !(obj && inside) })
+    }
+
+    /// Which value of which document this is: the address of the document's bytes and the
+    /// value's offset (a cursor from one header is then not used on another).
+    pub(crate) fn identity(&self) -> (usize, usize) {
+        (self.doc.src.as_ptr() as usize, self.start)
     }
 
     /// Entry `i` of an object: its key (a string value) and value.

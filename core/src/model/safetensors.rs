@@ -85,6 +85,15 @@ impl TensorInfo<'_> {
     }
 }
 
+/// Entries [`SafeTensors::tensor_near`] tries after its cursor before it scans from the start.
+const LOOKAHEAD: usize = 8;
+
+/// Where the last [`SafeTensors::tensor_near`] lookup found its tensor, in which header.
+#[derive(Clone, Copy, Default)]
+pub(crate) struct Cursor {
+    at: Option<((usize, usize), usize)>,
+}
+
 /// A parsed safetensors file: the validated header and the data section.
 #[derive(Clone, Copy)]
 pub struct SafeTensors<'m> {
@@ -353,11 +362,30 @@ impl<'m> SafeTensors<'m> {
 
     /// The tensor `name`; `InvalidModel { MissingTensor }` naming it if absent.
     pub fn tensor(&self, name: &str) -> Result<TensorInfo<'m>, Error> {
-        let (k, v) = self
-            .tensors()
-            .find(|(k, _)| k.str_eq(name))
-            .ok_or_else(|| Error::model(ModelFault::MissingTensor, name))?;
-        parse_entry(&k, &v, self.data).map(|(t, _)| t)
+        self.tensor_near(name, &mut Cursor::default())
+    }
+
+    /// [`SafeTensors::tensor`], first among the few entries after the one `cursor` last found,
+    /// then from the first entry: looking tensors up in the file's order (`train/`'s export
+    /// writes the plan's) reads the header once in all, not once a tensor, and another order
+    /// costs at most [`LOOKAHEAD`] entries more a lookup than `tensor`'s scan. The names are
+    /// unique (`parse`), so the result is `tensor`'s.
+    pub(crate) fn tensor_near(&self, name: &str, cursor: &mut Cursor) -> Result<TensorInfo<'m>, Error> {
+        let id = self.header.identity();
+        let resumed = match cursor.at {
+            Some((h, pos)) if h == id => Some((self.header.entries_from(pos), LOOKAHEAD)),
+            _ => None,
+        };
+        for (mut scan, most) in resumed.into_iter().chain([(self.header.entries(), usize::MAX)]) {
+            for _ in 0..most {
+                let Some((k, v)) = scan.next() else { break };
+                if k.str_eq(name) && !k.str_eq(METADATA) {
+                    cursor.at = Some((id, scan.position()));
+                    return parse_entry(&k, &v, self.data).map(|(t, _)| t);
+                }
+            }
+        }
+        Err(Error::model(ModelFault::MissingTensor, name))
     }
 
     /// Number of tensors (`__metadata__` excluded).
@@ -595,6 +623,40 @@ mod tests {
             names.iter().zip(ranges).map(|(n, &(b, e))| entry(n, "F32", &format!("[{}]", (e - b) / 4), b, e)).collect();
         let len = ranges.iter().map(|r| r.1).max().unwrap_or(0);
         file(&format!("{{{}}}", entries.join(", ")), &std::vec![0u8; len])
+    }
+
+    #[test]
+    fn lookups_near_a_cursor_find_what_a_full_scan_finds() {
+        let n = 40;
+        let names: Vec<String> = (0..n).map(|i| format!("t{i}")).collect();
+        let ranges: Vec<(usize, usize)> = (0..n).map(|i| (4 * i, 4 * i + 4)).collect();
+        let f = tensors(&names, &ranges);
+        let st = SafeTensors::parse(&f).unwrap();
+        let other = tensors(&names[..3], &ranges[..3]);
+        let other = SafeTensors::parse(&other).unwrap();
+        // In file order, backwards, in strides past the lookahead, and repeated: one cursor.
+        let orders: [Vec<usize>; 4] = [
+            (0..n).collect(),
+            (0..n).rev().collect(),
+            (0..n).map(|i| (i * 17) % n).collect(),
+            [5, 5, 6, 5, 39, 0, 39].into(),
+        ];
+        for order in &orders {
+            let mut cur = Cursor::default();
+            for &i in order {
+                let want = st.tensor(&names[i]).unwrap();
+                let got = st.tensor_near(&names[i], &mut cur).unwrap();
+                assert_eq!(got.shape(), want.shape(), "t{i}");
+                // The same bytes: tensor i's range of the data section, 4i .. 4i + 4.
+                assert!(core::ptr::eq(got.data, want.data), "t{i}");
+                assert!(core::ptr::eq(got.data, &st.data[4 * i..4 * i + 4]), "t{i}");
+                // A cursor of this file is not one of another file's.
+                let mut c = cur;
+                assert!(core::ptr::eq(other.tensor_near("t1", &mut c).unwrap().data, &other.data[4..8]));
+            }
+            assert_eq!(st.tensor_near("t40", &mut cur).err(), Some(model(ModelFault::MissingTensor, "t40")));
+            assert!(st.tensor_near("__metadata__", &mut cur).is_err());
+        }
     }
 
     #[test]

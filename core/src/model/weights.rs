@@ -9,7 +9,7 @@ use crate::error::{prefix, Error, ModelFault, Name};
 use crate::model::config::Config;
 use crate::model::plan::{ConvOp, Part, Plan};
 pub use crate::model::plan::{Layer, LayerKind};
-use crate::model::safetensors::{Dtype, SafeTensors, TensorInfo};
+use crate::model::safetensors::{Cursor, Dtype, SafeTensors, TensorInfo};
 use crate::num::Elem;
 
 /// A callback over `(tensor name, shape)`.
@@ -83,9 +83,12 @@ pub fn check(cfg: &Config, plan: &Plan, st: &SafeTensors<'_>) -> Result<WeightDt
     let eps = cfg.bn_eps;
     let mut dtype: Option<Dtype> = None;
     let mut count = 0usize;
+    // Lookups in the plan's order: a file written in that order (`train/`'s export) is read
+    // once per pass, not once per tensor.
+    let mut cur = Cursor::default();
     for_each_tensor(plan, &mut |name, shape| {
         count += 1;
-        let t = st.tensor(name.as_str())?;
+        let t = st.tensor_near(name.as_str(), &mut cur)?;
         if t.shape() != shape {
             return Err(Error::InvalidModel { fault: ModelFault::BadShape, tensor: *name });
         }
@@ -98,12 +101,13 @@ pub fn check(cfg: &Config, plan: &Plan, st: &SafeTensors<'_>) -> Result<WeightDt
                 Some(_) => {}
             }
         }
+        let variance = name.as_str().ends_with(".running_var");
         for i in 0..t.numel() {
             let v = t.get_f32(i).ok_or(Error::InvalidModel { fault: ModelFault::BadOffsets, tensor: *name })?;
             if !v.is_finite() {
                 return Err(Error::InvalidModel { fault: ModelFault::NonFinite, tensor: *name });
             }
-            if name.as_str().ends_with(".running_var") && v < 0.0 {
+            if variance && v < 0.0 {
                 return Err(Error::InvalidModel { fault: ModelFault::NonFinite, tensor: *name });
             }
         }
@@ -133,19 +137,20 @@ pub fn check(cfg: &Config, plan: &Plan, st: &SafeTensors<'_>) -> Result<WeightDt
     };
     // The folded values too, so that `arena_bytes` and `Detector::new` (whose `pack` folds the
     // same way) accept the same files.
+    let mut cur = Cursor::default();
     for layer in plan.layers() {
         match dtype {
-            WeightDtype::F32 => fold::<f32>(eps, layer, st, &mut |_, _| {}, &mut |_, _| {})?,
-            WeightDtype::F16 => fold::<half::f16>(eps, layer, st, &mut |_, _| {}, &mut |_, _| {})?,
+            WeightDtype::F32 => fold::<f32>(eps, layer, st, &mut cur, &mut |_, _| {}, &mut |_, _| {})?,
+            WeightDtype::F16 => fold::<half::f16>(eps, layer, st, &mut cur, &mut |_, _| {}, &mut |_, _| {})?,
         }
     }
     Ok(dtype)
 }
 
-fn tensor_of<'m>(st: &SafeTensors<'m>, layer: &Layer, suffix: &str) -> Result<TensorInfo<'m>, Error> {
+fn tensor_of<'m>(st: &SafeTensors<'m>, cur: &mut Cursor, layer: &Layer, suffix: &str) -> Result<TensorInfo<'m>, Error> {
     let mut n = layer.prefix();
     n.push(suffix);
-    st.tensor(n.as_str())
+    st.tensor_near(n.as_str(), cur)
 }
 
 /// Folds BatchNorm and writes every layer's weights into `w` and biases / kernel points into
@@ -153,6 +158,7 @@ fn tensor_of<'m>(st: &SafeTensors<'m>, layer: &Layer, suffix: &str) -> Result<Te
 /// no folded value is non-finite here); still never panics. `w` or `b` shorter than the
 /// plan's stores is `Internal` (the arena is carved from the same plan).
 pub fn pack<T: Elem>(cfg: &Config, plan: &Plan, st: &SafeTensors<'_>, w: &mut [T], b: &mut [f32]) -> Result<(), Error> {
+    let mut cur = Cursor::default();
     for layer in plan.layers() {
         let (wo, bo) = (layer.w_off, layer.b_off);
         let (wl, bl) = (layer.weight_len(), layer.bias_len());
@@ -163,6 +169,7 @@ pub fn pack<T: Elem>(cfg: &Config, plan: &Plan, st: &SafeTensors<'_>, w: &mut [T
             cfg.bn_eps,
             layer,
             st,
+            &mut cur,
             &mut |i, v| {
                 if let Some(d) = wdst.get_mut(i) {
                     *d = v;
@@ -188,6 +195,7 @@ fn fold<T: Elem>(
     eps: f32,
     layer: &Layer,
     st: &SafeTensors<'_>,
+    cur: &mut Cursor,
     w: &mut dyn FnMut(usize, T),
     b: &mut dyn FnMut(usize, f32),
 ) -> Result<(), Error> {
@@ -200,10 +208,15 @@ fn fold<T: Elem>(
             Err(Error::model(ModelFault::NonFinite, n.as_str()))
         }
     };
-    let weight = tensor_of(st, layer, ".weight")?;
+    // In `for_each_tensor`'s order (a KPConv's points first), as the files list them.
+    let points = match layer.kind {
+        LayerKind::KpConvBn { kernel_points } => Some((tensor_of(st, cur, layer, ".kernel_points")?, kernel_points)),
+        _ => None,
+    };
+    let weight = tensor_of(st, cur, layer, ".weight")?;
     let (wl, bl, co) = (layer.weight_len(), layer.bias_len(), layer.c_out);
     if layer.kind == LayerKind::ConvBias {
-        let bias = tensor_of(st, layer, ".bias")?;
+        let bias = tensor_of(st, cur, layer, ".bias")?;
         for i in 0..wl {
             let v = T::from_f32(weight.get_f32(i).unwrap_or(0.0));
             finite(v.to_f32(), ".weight")?;
@@ -214,10 +227,10 @@ fn fold<T: Elem>(
         }
         return Ok(());
     }
-    let g = tensor_of(st, layer, ".bn.weight")?;
-    let beta = tensor_of(st, layer, ".bn.bias")?;
-    let mean = tensor_of(st, layer, ".bn.running_mean")?;
-    let var = tensor_of(st, layer, ".bn.running_var")?;
+    let g = tensor_of(st, cur, layer, ".bn.weight")?;
+    let beta = tensor_of(st, cur, layer, ".bn.bias")?;
+    let mean = tensor_of(st, cur, layer, ".bn.running_mean")?;
+    let var = tensor_of(st, cur, layer, ".bn.running_var")?;
     let scale = |c: usize| {
         let gv = g.get_f32(c).unwrap_or(0.0);
         let vv = var.get_f32(c).unwrap_or(1.0);
@@ -240,8 +253,7 @@ fn fold<T: Elem>(
     for c in 0..co {
         b(c, finite(beta.get_f32(c).unwrap_or(0.0) - mean.get_f32(c).unwrap_or(0.0) * scale(c), ".bn.bias")?);
     }
-    if let LayerKind::KpConvBn { kernel_points } = layer.kind {
-        let pts = tensor_of(st, layer, ".kernel_points")?;
+    if let Some((pts, kernel_points)) = points {
         for i in 0..2 * kernel_points {
             b(co + i, pts.get_f32(i).unwrap_or(0.0));
         }
