@@ -15,7 +15,7 @@ import numpy as np
 
 from .config import Config, preset
 from .data import astyx
-from .targets import head_centres
+from .targets import head_centres, inside_box
 from .train import load_astyx, parse_range
 
 
@@ -27,11 +27,8 @@ def positives_per_box(cfg: Config, boxes: np.ndarray) -> np.ndarray:
         return np.zeros(0, int)
     d2 = np.full((len(boxes),) + cx.shape, np.inf)
     for i, (_, x, y, yaw, length, width) in enumerate(np.asarray(boxes, np.float64).reshape(-1, 6)):
-        dx, dy = cx - x, cy - y
-        along = dx * np.cos(yaw) + dy * np.sin(yaw)
-        across = -dx * np.sin(yaw) + dy * np.cos(yaw)
-        inside = (np.abs(along) <= length / 2) & (np.abs(across) <= width / 2)
-        d2[i][inside] = (dx * dx + dy * dy)[inside]
+        inside, dist2 = inside_box(cx, cy, x, y, yaw, length, width)
+        d2[i][inside] = dist2[inside]
     owner = np.where(np.isfinite(d2).any(0), d2.argmin(0), -1)
     return np.array([(owner == i).sum() for i in range(len(boxes))])
 

@@ -19,6 +19,15 @@ def head_centres(cfg: Config) -> tuple[np.ndarray, np.ndarray]:
     return np.meshgrid(xs, ys)  # [Hh, Wh] each
 
 
+def inside_box(cx: np.ndarray, cy: np.ndarray, x, y, yaw, length, width) -> tuple[np.ndarray, np.ndarray]:
+    """Which cell centres `(cx, cy)` lie inside the box, and their squared distances to its
+    centre: SPEC 8's positive test, shared by `raw_targets` and `positives`."""
+    dx, dy = cx - x, cy - y
+    co, si = np.cos(yaw), np.sin(yaw)
+    inside = (np.abs(dx * co + dy * si) <= length / 2) & (np.abs(-dx * si + dy * co) <= width / 2)
+    return inside, dx * dx + dy * dy
+
+
 def raw_targets(cfg: Config, boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """`boxes [m, 6]`: `(class_id, x, y, yaw, length, width)`. Returns `cls [C, Hh, Wh]` (0/1),
     `reg [G*6, Hh, Wh]` (raw, not standardised) and `pos [G, Hh, Wh]` (bool)."""
@@ -37,12 +46,7 @@ def raw_targets(cfg: Config, boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray,
         if c < 0 or c >= nc or length <= 0 or width <= 0:
             continue
         g = group_of[c]
-        dx, dy = cx - x, cy - y
-        co, si = np.cos(yaw), np.sin(yaw)
-        along = dx * co + dy * si
-        across = -dx * si + dy * co
-        inside = (np.abs(along) <= length / 2) & (np.abs(across) <= width / 2)
-        d2 = dx * dx + dy * dy
+        inside, d2 = inside_box(cx, cy, x, y, yaw, length, width)
         take = inside & (d2 < best[g])
         if not take.any():
             continue
