@@ -1,7 +1,7 @@
 //! The public API end to end: every preset on real frames, names, stats, stage times, and
 //! one full-size frame (the paper's backbone on the full Astyx grid) per preset.
 
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 use crate::common::*;
 use kpbev::model_file::{preset_config, Dtype};
@@ -60,11 +60,18 @@ fn full_size_frame_per_preset() {
     }
 }
 
-/// A backend that replays recorded head maps and checks it is handed real grids.
+/// A backend that replays recorded head maps (NaN where a test put them) and checks it is
+/// handed real grids; it fails while `fail` is set.
 struct Replay {
     cls: Vec<f32>,
     reg: Vec<f32>,
     calls: &'static AtomicU64,
+    fail: &'static AtomicBool,
+}
+
+/// Leaked counters for a `Replay`: its calls and its failure switch.
+fn replay_state() -> (&'static AtomicU64, &'static AtomicBool) {
+    (Box::leak(Box::default()), Box::leak(Box::default()))
 }
 
 impl kpbev_core::Backbone for Replay {
@@ -75,6 +82,9 @@ impl kpbev_core::Backbone for Replay {
         cls: &mut [f32],
         reg: &mut [f32],
     ) -> Result<(), kpbev_core::Error> {
+        if self.fail.load(Ordering::Relaxed) {
+            return Err(kpbev_core::Error::BackendUnavailable);
+        }
         let kpbev_core::Grids::F32(g) = grids else { return Err(kpbev_core::Error::BackendUnavailable) };
         for (i, grid) in g.iter().enumerate().take(cfg.num_scales()) {
             let cells = cfg.grid.width(i) * cfg.grid.height(i);
@@ -84,31 +94,6 @@ impl kpbev_core::Backbone for Replay {
         cls.copy_from_slice(&self.cls);
         reg.copy_from_slice(&self.reg);
         self.calls.fetch_add(1, Ordering::Relaxed);
-        Ok(())
-    }
-}
-
-/// A backend that replays recorded head maps (NaN where the test put them), or fails while
-/// `fail` is set.
-struct Faulty {
-    cls: Vec<f32>,
-    reg: Vec<f32>,
-    fail: &'static std::sync::atomic::AtomicBool,
-}
-
-impl kpbev_core::Backbone for Faulty {
-    fn forward(
-        &mut self,
-        _: &kpbev_core::Config,
-        _: kpbev_core::Grids<'_>,
-        cls: &mut [f32],
-        reg: &mut [f32],
-    ) -> Result<(), kpbev_core::Error> {
-        if self.fail.load(Ordering::Relaxed) {
-            return Err(kpbev_core::Error::BackendUnavailable);
-        }
-        cls.copy_from_slice(&self.cls);
-        reg.copy_from_slice(&self.reg);
         Ok(())
     }
 }
@@ -130,8 +115,8 @@ fn nonfinite_head_outputs_and_a_failing_backbone() {
     let plane = cls.len();
     let best = (0..plane).max_by(|&a, &b| cls[a].total_cmp(&cls[b])).unwrap();
     reg[2 * plane + best] = f32::NAN; // its x offset
-    let fail: &'static std::sync::atomic::AtomicBool = Box::leak(Box::default());
-    let backend: &'static mut Faulty = Box::leak(Box::new(Faulty { cls, reg, fail }));
+    let (calls, fail) = replay_state();
+    let backend: &'static mut Replay = Box::leak(Box::new(Replay { cls, reg, calls, fail }));
     let mut det = detector(model, &caps);
     det.set_backbone(backend);
     det.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, &frames[0]).unwrap();
@@ -152,6 +137,7 @@ fn nonfinite_head_outputs_and_a_failing_backbone() {
     fail.store(false, Ordering::Relaxed);
     let m = det.detect(0, &Pose::IDENTITY, &mut out).unwrap();
     assert_eq!(bits(&out[..m]), good);
+    assert_eq!(calls.load(Ordering::Relaxed), 2, "the failing call wrote no head maps");
 }
 
 #[test]
@@ -166,8 +152,8 @@ fn a_plugged_in_backbone_replaces_the_cpu_one() {
     assert!(n >= 20);
     let want = bits(&out[..n]);
     let (cls, reg) = cpu.head_maps().map(|(c, r)| (c.to_vec(), r.to_vec())).unwrap();
-    let calls: &'static AtomicU64 = Box::leak(Box::new(AtomicU64::new(0)));
-    let backend: &'static mut Replay = Box::leak(Box::new(Replay { cls, reg, calls }));
+    let (calls, fail) = replay_state();
+    let backend: &'static mut Replay = Box::leak(Box::new(Replay { cls, reg, calls, fail }));
     let mut det = detector(model, &caps);
     det.set_backbone(backend);
     det.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, &frames[0]).unwrap();
