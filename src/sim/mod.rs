@@ -177,6 +177,14 @@ fn jitter(rng: &mut Rng, us: f64) -> i64 {
     (rng.uniform(-us, us)).round() as i64
 }
 
+/// The timestamp (µs) of a radar's `j`-th sweep: `t0 + phase + j` periods, plus `jitter`, never
+/// before the scene's start `t0` (a phase under the jitter would otherwise put the first sweep
+/// before it, and the scene's times are measured from `t0`).
+fn sweep_time(t0: u64, phase: f64, j: usize, jitter: i64) -> u64 {
+    let t = (t0 as f64 + phase + j as f64 * RADAR_PERIOD_US).round() as i64 + jitter;
+    t.max(t0 as i64) as u64
+}
+
 #[allow(clippy::too_many_arguments)]
 fn scene(
     out: &Path,
@@ -259,11 +267,11 @@ fn scene(
         let mut ts: Vec<u64> = Vec::new();
         let last = lidar_ts[n_samples - 1] + 60_000;
         for j in 0.. {
-            let tj = (t0 as f64 + phase + j as f64 * RADAR_PERIOD_US).round() as i64 + jitter(rng, 400.0);
-            if tj as u64 > last {
+            let tj = sweep_time(t0, phase, j, jitter(rng, 400.0));
+            if tj > last {
                 break;
             }
-            ts.push(tj as u64);
+            ts.push(tj);
         }
         // Each keyframe's radar sweep: the one nearest to the LIDAR_TOP keyframe.
         let key: Vec<usize> =
@@ -401,4 +409,18 @@ fn scene(
     summary.samples += n_samples;
     summary.annotations += t.sample_annotation.len() - first_ann;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn no_sweep_before_the_scene_starts() {
+        let t0 = 1_533_000_000_000_000;
+        // A phase under the jitter's reach: the first sweep would fall 200 µs before t0.
+        assert_eq!(sweep_time(t0, 100.0, 0, -300), t0);
+        assert_eq!(sweep_time(t0, 100.0, 0, 300), t0 + 400);
+        assert_eq!(sweep_time(t0, 100.0, 1, -300), t0 + 76_723);
+    }
 }
