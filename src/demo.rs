@@ -262,9 +262,7 @@ pub fn run_simulated(out_dir: &Path, progress: &Progress) -> Result<Summary, Str
     };
     let filters = crate::nuscenes::Filters::Default;
     let (pred, times, need) = crate::nuscenes_run::detect_timed(&model, &nusc, filters)?;
-    let tokens: Vec<String> = pred.results.iter().map(|(t, _)| t.clone()).collect();
-    let gt = crate::nuscenes_run::ground_truth(&nusc, &tokens)?;
-    let r = crate::eval::evaluate(&gt, &pred, false);
+    let r = crate::nuscenes_run::evaluate(&nusc, &pred, None, false)?;
     progress.finish();
     let pr = out_dir.join("pr-curves.png");
     crate::eval::plot::write_png(&r, &pr)?;
@@ -297,8 +295,7 @@ fn car_report(
         let token = astyx_token(id);
         pred.add_boxes(&token, dets.iter().map(|d| to_box(&token, d, "car", &Pose::IDENTITY)).collect());
     }
-    let cfg = EvalConfig { class_range: None, drop_empty: false, ..EvalConfig::detection_cvpr_2019(true) };
-    Ok(evaluate_with(&gt, &pred, &cfg))
+    Ok(evaluate_with(&gt, &pred, &EvalConfig::within(extent)))
 }
 
 /// Car AP at 0.5 / 1 / 2 / 4 m and mAP of a report.
@@ -327,7 +324,7 @@ pub fn predict_frame(
     pts: &[kpbev_core::RadarPoint],
 ) -> Result<(kpbev_core::internal::model::config::Grid, Vec<(DrawBox, f32)>), String> {
     let caps = astyx::CAPACITIES;
-    let mut arena = vec![0u8; arena_bytes(model, &caps).map_err(|e| e.to_string())?];
+    let mut arena = crate::arena::zeroed(arena_bytes(model, &caps).map_err(|e| e.to_string())?)?;
     let mut det = Detector::new(model, &caps, &mut arena).map_err(|e| e.to_string())?;
     det.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, pts).map_err(|e| e.to_string())?;
     let mut out = vec![Detection::default(); 500];

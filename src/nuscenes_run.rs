@@ -1,14 +1,16 @@
 //! The nuScenes side of `kpbev detect` and `kpbev eval`: a model over every keyframe of a
 //! dataset (streaming each radar's new sweeps, resetting at scene starts, detecting at the
-//! LIDAR_TOP keyframe), and the dataset's ground truth in the results layout.
+//! LIDAR_TOP keyframe), the dataset's ground truth in the results layout, and the devkit's
+//! `DetectionEval` over an evaluation set (its token check, `add_center_dist` and the
+//! bicycle racks of `filter_eval_boxes`).
 
 use std::path::Path;
 
 use kpbev_core::{arena_bytes, Capacities, Clock, Detection, Detector, StageTimes};
 
-use crate::eval::{DetectionBox, Submission};
-use crate::nuscenes::{Filters, NuScenes, Pushed, SweepOptions};
-use crate::results::to_box;
+use crate::eval::{BikeRacks, DetectionBox, EvalConfig, RackBox, Report, Submission};
+use crate::nuscenes::{mini_split, Filters, NuScenes, Pushed, SweepOptions};
+use crate::results::{class_name, to_box};
 
 /// Capacities for nuScenes: 5 radars × 5 sweeps, up to 125 points a sweep as in the files
 /// (more with the filters disabled: 200).
@@ -61,8 +63,8 @@ pub fn detect_timed(
         times.push(*det.stage_times());
         let boxes = out[..n]
             .iter()
-            .map(|d| to_box(&token, d, det.class_name(d.class_id).unwrap_or("car"), &kf.ego_to_world))
-            .collect();
+            .map(|d| Ok(to_box(&token, d, class_name(det.config(), d.class_id)?, &kf.ego_to_world)))
+            .collect::<Result<_, String>>()?;
         sub.add_boxes(&token, boxes);
     }
     Ok((sub, times, need))
@@ -92,6 +94,92 @@ pub fn ground_truth(nusc: &NuScenes, tokens: &[String]) -> Result<Submission, St
         gt.add_boxes(token, boxes);
     }
     Ok(gt)
+}
+
+/// The bicycle racks (`static_object.bicycle_rack` annotations, world frame) of the samples
+/// `tokens`, for the devkit's third filter step.
+pub fn bike_racks(nusc: &NuScenes, tokens: &[String]) -> Result<BikeRacks, String> {
+    let mut racks = BikeRacks::new();
+    for token in tokens {
+        let (_, pose) = nusc.reference(token)?;
+        let these: Vec<RackBox> = nusc
+            .boxes(token, &pose)?
+            .into_iter()
+            .filter(|b| b.category == "static_object.bicycle_rack")
+            .map(|b| RackBox { translation: b.translation, size: b.size, rotation: b.rotation })
+            .collect();
+        if !these.is_empty() {
+            racks.insert(token.clone(), these);
+        }
+    }
+    Ok(racks)
+}
+
+/// The devkit's `add_center_dist` on predictions: every box's `ego_translation` becomes its
+/// centre minus the ego position of its sample's LIDAR_TOP keyframe (what a file holds is
+/// replaced, as the devkit replaces it).
+pub fn add_center_dist(nusc: &NuScenes, pred: &mut Submission) -> Result<(), String> {
+    for (token, boxes) in &mut pred.results {
+        let (_, pose) = nusc.reference(token)?;
+        let e = pose.translation;
+        for b in boxes {
+            let t = b.translation;
+            b.ego_translation = Some([t[0] - e[0], t[1] - e[1], t[2] - e[2]]);
+        }
+    }
+    Ok(())
+}
+
+/// The sample tokens of an evaluation set: every sample of the dataset (`None`), or those of
+/// the scenes of a v1.0-mini split (`mini_train`, `mini_val`: the devkit's
+/// `create_splits_scenes`; the full dataset's splits are not tabled here).
+pub fn eval_set_tokens(nusc: &NuScenes, eval_set: Option<&str>) -> Result<Vec<String>, String> {
+    let Some(set) = eval_set else { return Ok(nusc.sample_tokens()) };
+    if !matches!(set, "mini_train" | "mini_val") {
+        return Err(format!("eval set {set:?}: the known sets are mini_train and mini_val"));
+    }
+    let mut out = Vec::new();
+    for token in nusc.sample_tokens() {
+        if mini_split(nusc.scene_name(&token)?) == Some(set) {
+            out.push(token);
+        }
+    }
+    Ok(out)
+}
+
+/// The devkit's `DetectionEval` of `pred` on the samples of `eval_set` (see
+/// [`eval_set_tokens`]): the predictions must name exactly those samples (the devkit asserts
+/// it: a sample left out would take its ground truth with it), their `ego_translation` is
+/// recomputed ([`add_center_dist`]), and with the filters on, the bicycle racks of the samples
+/// drop the bicycles and motorcycles inside them. `no_filter`: no range, empty-box or rack
+/// filter.
+pub fn evaluate(nusc: &NuScenes, pred: &Submission, eval_set: Option<&str>, no_filter: bool) -> Result<Report, String> {
+    let tokens = eval_set_tokens(nusc, eval_set)?;
+    let want: std::collections::BTreeSet<&str> = tokens.iter().map(String::as_str).collect();
+    let have: std::collections::BTreeSet<&str> = pred.results.iter().map(|(t, _)| t.as_str()).collect();
+    if want != have {
+        let set = eval_set.unwrap_or("every sample of the dataset");
+        let missing = want.difference(&have).next();
+        let extra = have.difference(&want).next();
+        return Err(format!(
+            "the predictions name {} samples, the eval set ({set}) has {}: they must be the same, as the \
+             devkit requires ({})",
+            have.len(),
+            want.len(),
+            missing
+                .map(|m| format!("sample {m} has no entry"))
+                .or_else(|| extra.map(|x| format!("sample {x} is not in the set")))
+                .unwrap_or_default()
+        ));
+    }
+    let gt = ground_truth(nusc, &tokens)?;
+    let mut pred = pred.clone();
+    add_center_dist(nusc, &mut pred)?;
+    let mut cfg = EvalConfig::detection_cvpr_2019(no_filter);
+    if !no_filter {
+        cfg.bike_racks = bike_racks(nusc, &tokens)?;
+    }
+    Ok(crate::eval::evaluate_with(&gt, &pred, &cfg))
 }
 
 /// Opens a dataset, naming it in errors.

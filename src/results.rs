@@ -6,6 +6,9 @@ use std::path::Path;
 use kpbev_core::{Detection, Pose};
 
 use crate::astyx;
+use crate::eval::filter::in_extent;
+#[cfg(doc)]
+use crate::eval::EvalConfig;
 use crate::eval::{DetectionBox, Submission};
 
 /// Height (m) written for a class, since boxes carry no height (docs/conventions.md).
@@ -34,7 +37,9 @@ pub fn yaw_quat(yaw: f64) -> [f64; 4] {
 }
 
 /// One detection (ego frame) as a results box, moved to the world frame by `ego_to_world`
-/// (identity for Astyx, whose "world" is the radar frame). z = h/2, velocity (0, 0).
+/// (identity for Astyx, whose "world" is the radar frame). z = h/2, velocity (0, 0);
+/// `ego_translation` is the centre minus the ego position (world axes), what the devkit's
+/// `add_center_dist` gives a prediction, so the class-range filter sees its distance.
 pub fn to_box(token: &str, d: &Detection, class: &str, ego_to_world: &Pose) -> DetectionBox {
     let h = class_height(class);
     let m = ego_to_world.matrix();
@@ -51,6 +56,8 @@ pub fn to_box(token: &str, d: &Detection, class: &str, ego_to_world: &Pose) -> D
     let mut b = DetectionBox::new(token, t, class, d.score as f64);
     b.size = [d.width as f64, d.length as f64, h];
     b.rotation = rot;
+    let e = ego_to_world.translation;
+    b.ego_translation = Some([t[0] - e[0], t[1] - e[1], t[2] - e[2]]);
     b
 }
 
@@ -66,8 +73,10 @@ pub fn astyx_id(token: &str) -> Option<u32> {
 }
 
 /// Astyx labels of `frames` as ground truth: `Car` → `car`, only boxes whose centre lies in
-/// `[x_min, x_max) × [y_min, y_max)` (the model's grid). Other classes are left out (the
-/// Astyx benchmark of this project is car AP). Every frame gets an entry, empty or not.
+/// `[x_min, x_max) × [y_min, y_max)` (the model's grid; evaluate with
+/// [`EvalConfig::within`] the same extent, which leaves predictions outside it out too). Other
+/// classes are left out (the Astyx benchmark of this project is car AP). Every frame gets an
+/// entry, empty or not.
 pub fn astyx_ground_truth(
     root: &Path,
     frames: impl IntoIterator<Item = u32>,
@@ -80,10 +89,7 @@ pub fn astyx_ground_truth(
         let boxes = objs
             .iter()
             .filter(|o| o.class == "Car")
-            .filter(|o| {
-                let (x, y) = (o.center[0] as f32, o.center[1] as f32);
-                x >= extent[0] && x < extent[1] && y >= extent[2] && y < extent[3]
-            })
+            .filter(|o| in_extent(extent, o.center))
             .map(|o| {
                 let mut b = DetectionBox::new(&token, o.center, "car", -1.0);
                 b.size = [o.size[1], o.size[0], o.size[2]];
@@ -109,6 +115,16 @@ mod tests {
         for bad in ["331", "+00331", "0003310", "4294967295", "00033a", "", "-00001"] {
             assert_eq!(astyx_id(bad), None, "{bad:?}");
         }
+    }
+
+    #[test]
+    fn boxes_carry_their_distance_from_the_ego() {
+        let d = Detection { x: 30.0, y: -40.0, width: 1.8, length: 4.5, score: 0.5, ..Detection::default() };
+        let pose = Pose { translation: [100.0, 200.0, 1.0], rotation: [1.0, 0.0, 0.0, 0.0] };
+        let b = to_box("s", &d, "car", &pose);
+        assert_eq!(b.translation, [130.0, 160.0, 1.8]);
+        assert_eq!(b.ego_translation, Some([30.0, -40.0, 0.8]));
+        assert_eq!(b.ego_dist(), 50.0, "at the car range: the filter drops it");
     }
 
     #[test]

@@ -309,6 +309,76 @@ fn devkit_detection_eval_on_sim() {
     assert!(counts.get("car").is_some_and(|&n| n > 20));
 }
 
+/// `kpbev eval --dataroot`'s evaluation (`nuscenes_run::evaluate`) equals the devkit's
+/// `DetectionEval` (1e-6, SPEC 9) on predictions the devkit's filters act on: the ground truth
+/// of mini_val moved by up to 0.6 m (so the thresholds differ), boxes beyond their class range
+/// and empty ones included, and a high-scored false car 55 m from the ego in every sample, which
+/// the devkit's `add_center_dist` and range filter remove (the files carry no
+/// `ego_translation`). A prediction file that leaves a sample out is refused, as the devkit's
+/// assertion refuses it.
+#[test]
+fn dataroot_eval_equals_devkit_detection_eval() {
+    use kpbev::eval::{DetectionBox, Submission};
+    let Some(py) = devkit_python() else { return };
+    let dir = Scratch::new("sim-eval-pred");
+    simulate(&dir.0, 2, 3).expect("simulate");
+    let nusc = NuScenes::open(&dir.0, "v1.0-mini").expect("open");
+    let tokens = kpbev::nuscenes_run::eval_set_tokens(&nusc, Some("mini_val")).expect("mini_val");
+    assert!(!tokens.is_empty(), "scene-0103 (mini_val) is simulated");
+    let mut pred = Submission::default();
+    let (mut k, mut far) = (0usize, 0usize);
+    for tok in &tokens {
+        let (_, pose) = nusc.reference(tok).expect("reference");
+        let mut boxes = Vec::new();
+        for b in nusc.boxes(tok, &pose).expect("boxes") {
+            let Some(name) = b.detection_name else { continue };
+            k += 1;
+            far += usize::from(b.ego_dist() >= 50.0);
+            let d = 0.6 * (k % 7) as f64 / 6.0;
+            let t = [b.translation[0] + d, b.translation[1] - 0.5 * d, b.translation[2]];
+            let mut p = DetectionBox::new(tok, t, name, 0.9 - 0.0005 * (k % 1000) as f64);
+            (p.size, p.rotation) = (b.size, b.rotation);
+            boxes.push(p);
+        }
+        let e = pose.translation;
+        boxes.push(DetectionBox::new(tok, [e[0] + 55.0, e[1], e[2] + 0.8], "car", 0.99));
+        pred.add_boxes(tok, boxes);
+    }
+    assert!(far > 0, "some predictions lie beyond the car range");
+    let ours = kpbev::nuscenes_run::evaluate(&nusc, &pred, Some("mini_val"), false).expect("evaluate");
+    let res_path = dir.0.join("results.json");
+    pred.save(&res_path).expect("save");
+    let metrics = dir.0.join("metrics.json");
+    let eval_dir = dir.0.join("eval");
+    let args = [
+        dir.0.as_os_str(),
+        "v1.0-mini".as_ref(),
+        "mini_val".as_ref(),
+        res_path.as_os_str(),
+        eval_dir.as_os_str(),
+        metrics.as_os_str(),
+    ];
+    run_devkit(&py, "sim_eval.py", &args);
+    let m: Value = serde_json::from_str(&std::fs::read_to_string(&metrics).expect("metrics")).expect("json");
+    eprintln!("kpbev vs DetectionEval on the sim: car AP {:?} vs {}", ours.classes["car"].ap, m["label_aps"]["car"]);
+    let mut checked = 0;
+    for name in kpbev::eval::DETECTION_NAMES {
+        for th in kpbev::eval::DIST_THS {
+            let key = kpbev::eval::report::threshold_key(th);
+            let theirs = m["label_aps"][name][&key].as_f64().expect("ap");
+            assert!((ours.ap(name, th) - theirs).abs() < 1e-6, "{name} AP@{key}: {} vs {theirs}", ours.ap(name, th));
+            checked += usize::from(theirs > 0.0);
+        }
+    }
+    assert!(checked >= 4, "APs above 0 compared: {checked}");
+    assert!((ours.mean_ap - m["mean_ap"].as_f64().expect("mean_ap")).abs() < 1e-6);
+    // One sample of the set left out: refused, naming it.
+    let mut short = pred.clone();
+    let gone = short.results.remove(0).0;
+    let e = kpbev::nuscenes_run::evaluate(&nusc, &short, Some("mini_val"), false).unwrap_err();
+    assert!(e.contains(&gone) && e.contains("mini_val"), "{e}");
+}
+
 /// The reader's keyframes drive the detector: every sweep of SPEC 1 lands in the frame's time
 /// window, and streaming (only new sweeps, via `Pushed`) gives bit-identical boxes to a fresh
 /// detector fed each keyframe's sweeps.

@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use kpbev::model_file::{new_random_model, preset_config, Dtype};
-use kpbev_core::{Config, GridKind, Preset, Size};
+use kpbev_core::{GridKind, Preset, Size};
 use pyo3::exceptions::{PyFileNotFoundError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyBytes;
@@ -91,14 +91,13 @@ pub fn read_astyx<'py>(py: Python<'py>, root: PathBuf, frame: u32) -> PyResult<(
 /// The car labels of Astyx ``frames`` (an iterable of frame ids) as a nuScenes-results
 /// style dict (``{"meta": ..., "results": {"000320": [box, ...], ...}}``), exactly the ground
 /// truth of ``kpbev eval --astyx``: class ``Car`` as ``car``, only boxes whose centre lies in
-/// the Astyx grid (0..96 m × -48..48 m); every frame gets an entry. Score it with
-/// ``evaluate(gt, pred, no_filter=True)`` (no nuScenes range or empty-box filter), as the CLI.
+/// the Astyx grid (``ASTYX_EXTENT``: 0..96 m × -48..48 m); every frame gets an entry. Score it
+/// with ``evaluate(gt, pred, extent=ASTYX_EXTENT)`` (predictions outside the grid left out
+/// too, no nuScenes range or empty-box filter), as the CLI.
 #[pyfunction]
 pub fn astyx_ground_truth<'py>(py: Python<'py>, root: PathBuf, frames: Vec<u32>) -> PyResult<Bound<'py, PyAny>> {
-    let g = Config::preset(Preset::KpbevMs, GridKind::Astyx, Size::Paper).grid;
-    let extent = [g.x_min, g.x_max, g.y_min, g.y_max];
     let sub = py
-        .detach(|| kpbev::results::astyx_ground_truth(&root, frames, extent))
+        .detach(|| kpbev::results::astyx_ground_truth(&root, frames, kpbev::astyx::EXTENT))
         .map_err(|e| read_err(&root, e))?;
     py.import("json")?.call_method1("loads", (sub.to_json(),))
 }

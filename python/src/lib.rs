@@ -29,6 +29,7 @@ fn kpbev_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     errors::register(m)?;
     m.add("DETECTION_DTYPE", convert::detection_dtype(m.py())?)?;
+    m.add("ASTYX_EXTENT", kpbev::astyx::EXTENT)?;
     m.add_class::<detector::PyDetector>()?;
     m.add_function(wrap_pyfunction!(detector::arena_bytes, m)?)?;
     m.add_function(wrap_pyfunction!(data::random_model, m)?)?;

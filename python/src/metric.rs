@@ -59,30 +59,35 @@ fn submission_arg(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Submission> {
     Submission::from_json(&text).map_err(|e| PyValueError::new_err(format!("{what}: {e}")))
 }
 
-/// evaluate(gt, pred, no_filter=False) -> dict
+/// evaluate(gt, pred, no_filter=False, extent=None) -> dict
 ///
 /// The nuScenes detection metric (detection_cvpr_2019), exactly the devkit's and ``kpbev
 /// eval``'s: ``gt`` and ``pred`` are nuScenes-results style submissions (``{"meta": ...,
 /// "results": {sample_token: [box, ...]}}``), each a dict, its JSON text (a ``str``) or a
 /// path (``pathlib.Path`` or another ``os.PathLike``; a ``str`` is read as JSON). Both are
 /// checked as the devkit's loaders do (class and attribute names, NaNs, at most 500
-/// predictions per sample; ``ValueError`` on a problem). ``no_filter`` turns off the class
-/// range and empty-box filters (use it for Astyx, as ``kpbev eval --astyx`` does). Returns the
-/// report ``kpbev eval`` writes as REPORT.json: per class ``ap`` per distance threshold,
-/// ``map``, counts and PR curves; ``mean_ap``; ``radar_only``; ``samples``.
+/// predictions per sample; ``ValueError`` on a problem). The class-range filter reads each
+/// box's ``ego_translation`` (``results_boxes`` writes it; a box without one counts as at the
+/// ego). ``no_filter`` turns off the class range and empty-box filters. ``extent`` =
+/// ``(x_min, x_max, y_min, y_max)`` replaces them with the class range of a grid: boxes,
+/// ground truth and predictions, centred outside it are left out (for Astyx pass
+/// ``ASTYX_EXTENT``, as ``kpbev eval --astyx`` does). Returns the report ``kpbev eval``
+/// writes as REPORT.json: per class ``ap`` per distance threshold, ``map``, counts and PR
+/// curves; ``mean_ap``; ``radar_only``; ``samples``.
 #[pyfunction]
-#[pyo3(signature = (gt, pred, no_filter=false))]
+#[pyo3(signature = (gt, pred, no_filter=false, extent=None))]
 pub fn evaluate<'py>(
     py: Python<'py>,
     gt: &Bound<'py, PyAny>,
     pred: &Bound<'py, PyAny>,
     no_filter: bool,
+    extent: Option<[f32; 4]>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let gt = submission_arg(gt, "gt")?;
     let pred = submission_arg(pred, "pred")?;
     gt.validate(None).map_err(|e| PyValueError::new_err(format!("gt: {e}")))?;
     pred.validate(Some(MAX_BOXES_PER_SAMPLE)).map_err(|e| PyValueError::new_err(format!("pred: {e}")))?;
-    let cfg = EvalConfig::detection_cvpr_2019(no_filter);
+    let cfg = extent.map_or_else(|| EvalConfig::detection_cvpr_2019(no_filter), EvalConfig::within);
     let text = py.detach(|| kpbev::eval::evaluate_with(&gt, &pred, &cfg).to_json_pretty());
     py.import("json")?.call_method1("loads", (text,))
 }

@@ -363,7 +363,7 @@ def test_astyx_scoring_matches_the_cli(shipped_model, repo_root, astyx_root, kpb
         det.push_sweep(0, 0, None, None, pts)
         pred["results"][f"{f:06d}"] = kpbev.results_boxes(f"{f:06d}", det.detect(0, None), det.class_names)
     gt = kpbev.astyx_ground_truth(astyx_root, list(frames))
-    ours = kpbev.evaluate(gt, pred, no_filter=True)
+    ours = kpbev.evaluate(gt, pred, extent=kpbev.ASTYX_EXTENT)
 
     model = repo_root / "models" / "astyx-kpbev-ms.safetensors"
     pred_path, report = tmp_path / "pred.json", tmp_path / "report.json"

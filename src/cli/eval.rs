@@ -26,10 +26,15 @@ pub struct Args {
     dataroot: Option<PathBuf>,
     #[arg(long, requires = "dataroot", conflicts_with_all = ["gt", "astyx"])]
     version: Option<String>,
+    /// With --dataroot: the devkit's evaluation set (mini_train, mini_val); the predictions
+    /// must name exactly its samples [default: every sample of the dataset].
+    #[arg(long, requires = "dataroot")]
+    eval_set: Option<String>,
     /// Predictions (results layout).
     #[arg(long)]
     pred: PathBuf,
-    /// Skip the range and empty-box filters (with --astyx they are always off).
+    /// Skip the range, empty-box and bicycle-rack filters (with --astyx: boxes, ground truth
+    /// and predictions, outside the Astyx grid are always left out, no other filter).
     #[arg(long)]
     no_filter: bool,
     /// REPORT.json to write.
@@ -65,19 +70,15 @@ pub fn run(a: Args, ctx: &Ctx) -> Result<()> {
                 bar.inc();
             }
             bar.finish();
-            let cfg = kpbev::eval::EvalConfig {
-                class_range: None,
-                drop_empty: false,
-                ..kpbev::eval::EvalConfig::detection_cvpr_2019(true)
-            };
-            finish(&a, kpbev::eval::evaluate_with(&gt, &p, &cfg))?
+            finish(&a, kpbev::eval::evaluate_with(&gt, &p, &kpbev::eval::EvalConfig::within(kpbev::astyx::EXTENT)))?
         }
         (None, None, Some(dataroot)) => {
             let nusc = kpbev::nuscenes_run::open(dataroot, a.version.as_deref().unwrap_or_default()).msg()?;
             let p = load_pred(&a)?;
-            let tokens: Vec<String> = p.results.iter().map(|(t, _)| t.clone()).collect();
-            let gt = kpbev::nuscenes_run::ground_truth(&nusc, &tokens).msg()?;
-            finish(&a, kpbev::eval::evaluate(&gt, &p, a.no_filter))?
+            let r = kpbev::nuscenes_run::evaluate(&nusc, &p, a.eval_set.as_deref(), a.no_filter)
+                .msg()
+                .with_context(|| a.pred.display().to_string())?;
+            finish(&a, r)?
         }
         _ => bail!("give --gt GT.json, --astyx DIR or --dataroot D --version V"),
     };

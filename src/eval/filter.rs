@@ -2,18 +2,22 @@
 //!
 //! Per sample, in this order:
 //! 1. keep boxes with `ego_dist < class_range[detection_name]` (strict; `ego_dist` is the xy norm
-//!    of `ego_translation`, so a box without one has distance 0 and is kept);
+//!    of `ego_translation`, so a box without one has distance 0 and is kept: boxes from
+//!    `results::to_box` and the nuScenes ground truth carry it, and `kpbev eval --dataroot`
+//!    recomputes it for every prediction as the devkit's `add_center_dist` does);
 //! 2. drop boxes with `num_pts == 0` (a box without `num_pts` holds -1 and is kept, so in
 //!    practice only ground truth is affected);
-//! 3. the devkit then drops bicycle / motorcycle boxes whose centre lies inside a
-//!    `static_object.bicycle_rack` annotation. **Not applicable here**: those annotations come
-//!    from the dataset's `sample_annotation` table and are not part of the submission layout
-//!    that GT files use, and the GT files this evaluator reads carry no static-object boxes.
-//!    A nuScenes-dataroot evaluation that wants the step has to drop those GT boxes before
-//!    handing them over.
+//! 3. drop bicycle / motorcycle boxes whose centre lies inside a `static_object.bicycle_rack`
+//!    annotation of their sample ([`super::bike_rack`]). The racks come from the dataset's
+//!    `sample_annotation` table, not from the submission files, so the step runs where they
+//!    are given (`kpbev eval --dataroot`; [`Filter::bike_racks`] is empty otherwise).
+//!
+//! For Astyx, whose class range is the model's grid (SPEC 9), [`Filter::extent`] keeps only
+//! boxes whose centre lies in it, ground truth and predictions alike, in place of steps 1–2.
 //!
 //! Sample tokens are all kept (a sample may end up with no boxes), as in the devkit.
 
+use super::bike_rack::{in_a_rack, BikeRacks};
 use super::boxes::{DetectionBox, Submission};
 
 /// `class_range` of the devkit's `detection_cvpr_2019` configuration (metres).
@@ -55,6 +59,17 @@ pub struct Filter {
     pub drop_empty: bool,
     /// The count step 2 reads.
     pub points: PointCount,
+    /// The bicycle racks of step 3 (empty: no box is dropped by it).
+    pub bike_racks: BikeRacks,
+    /// `[x_min, x_max, y_min, y_max]` (m): keep only centres inside it ([`in_extent`]).
+    pub extent: Option<[f32; 4]>,
+}
+
+/// Whether a centre lies in `[x_min, x_max) × [y_min, y_max)`, compared in f32 as the grid's
+/// cells are (the Astyx class range).
+pub fn in_extent(extent: [f32; 4], translation: [f64; 3]) -> bool {
+    let (x, y) = (translation[0] as f32, translation[1] as f32);
+    x >= extent[0] && x < extent[1] && y >= extent[2] && y < extent[3]
 }
 
 impl Filter {
@@ -64,12 +79,20 @@ impl Filter {
             class_range: Some(CLASS_RANGE_CVPR_2019.iter().map(|&(n, r)| (n.to_string(), r)).collect()),
             drop_empty: true,
             points,
+            bike_racks: BikeRacks::new(),
+            extent: None,
         }
     }
 
     /// No filtering at all (`--no-filter`).
     pub fn none() -> Self {
-        Filter { class_range: None, drop_empty: false, points: PointCount::NumPts }
+        Filter {
+            class_range: None,
+            drop_empty: false,
+            points: PointCount::NumPts,
+            bike_racks: BikeRacks::new(),
+            extent: None,
+        }
     }
 
     fn range_of(&self, name: &str) -> Option<f64> {
@@ -94,7 +117,10 @@ impl Filter {
                 return false;
             }
         }
-        true
+        if in_a_rack(&self.bike_racks, &b.sample_token, &b.detection_name, b.translation) {
+            return false;
+        }
+        self.extent.is_none_or(|e| in_extent(e, b.translation))
     }
 
     /// `filter_eval_boxes`: the submission with only the boxes that survive, in order.
@@ -164,6 +190,23 @@ mod tests {
         assert!(!r.keeps(&gt("car", [1.0, 0.0, 0.0], Some(0), None)), "falls back to num_pts");
         let n = Filter::none();
         assert!(n.keeps(&gt("car", [1e3, 0.0, 0.0], Some(0), Some(0))));
+    }
+
+    #[test]
+    fn racks_and_extent_apply_to_every_box() {
+        use super::super::bike_rack::RackBox;
+        let rack = RackBox { translation: [5.0, 0.0, 0.0], size: [2.0, 2.0, 2.0], rotation: [1.0, 0.0, 0.0, 0.0] };
+        let mut f = Filter::cvpr_2019(PointCount::NumPts);
+        f.bike_racks.insert("s".into(), vec![rack]);
+        let pred = |name: &str, x: f64| DetectionBox::new("s", [x, 0.0, 0.0], name, 0.5);
+        assert!(!f.keeps(&pred("bicycle", 5.5)), "a prediction in a rack");
+        assert!(!f.keeps(&gt("motorcycle", [5.0, 0.0, 0.0], Some(3), None)), "ground truth in a rack");
+        assert!(f.keeps(&pred("car", 5.5)) && f.keeps(&pred("bicycle", 6.5)));
+        let g = Filter { extent: Some([0.0, 96.0, -48.0, 48.0]), ..Filter::none() };
+        assert!(g.keeps(&pred("car", 0.0)) && g.keeps(&pred("car", 95.9)));
+        assert!(!g.keeps(&pred("car", -0.1)) && !g.keeps(&pred("car", 96.0)), "predictions too");
+        assert!(!g.keeps(&DetectionBox::new("s", [10.0, 48.0, 0.0], "car", 0.5)));
+        assert!(g.keeps(&DetectionBox::new("s", [10.0, -48.0, 0.0], "car", 0.5)));
     }
 
     #[test]

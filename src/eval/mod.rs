@@ -2,8 +2,8 @@
 //! (nuscenes-devkit 1.2.0, `detection_cvpr_2019`; cross-checked by `tests/eval_devkit.rs`).
 //!
 //! - [`boxes`]: the submission layout (`{"meta": .., "results": {token: [box, ..]}}`).
-//! - [`filter`]: `filter_eval_boxes` (class range, empty boxes; the bike-rack step does not
-//!   apply to these files).
+//! - [`filter`]: `filter_eval_boxes` (class range, empty boxes, bicycle racks where the
+//!   dataset's racks are given: [`bike_rack`]), or the Astyx grid.
 //! - [`ap`]: `accumulate` and `calc_ap`; [`numpy`]: the numpy routines they go through.
 //! - [`report`]: REPORT.json; [`plot`]: the PR-curve PNG.
 //!
@@ -16,6 +16,7 @@
 //! ```
 
 pub mod ap;
+pub mod bike_rack;
 pub mod boxes;
 pub mod filter;
 pub mod numpy;
@@ -25,6 +26,7 @@ pub mod report;
 use std::path::Path;
 
 pub use ap::{accumulate, calc_ap, MetricData, DIST_THS, MIN_PRECISION, MIN_RECALL};
+pub use bike_rack::{BikeRacks, RackBox};
 pub use boxes::{DetectionBox, Submission, DETECTION_NAMES, MAX_BOXES_PER_SAMPLE};
 pub use filter::{Filter, PointCount, CLASS_RANGE_CVPR_2019};
 pub use report::{ClassReport, Curve, Report, Variant};
@@ -41,6 +43,11 @@ pub struct EvalConfig {
     pub dist_ths: Vec<f64>,
     pub min_recall: f64,
     pub min_precision: f64,
+    /// The bicycle racks of each sample (the devkit's third filter step; empty: none).
+    pub bike_racks: BikeRacks,
+    /// Keep only boxes, ground truth and predictions, centred in this `[x_min, x_max, y_min,
+    /// y_max]` (the Astyx class range, SPEC 9: [`EvalConfig::within`]).
+    pub extent: Option<[f32; 4]>,
 }
 
 impl EvalConfig {
@@ -52,12 +59,26 @@ impl EvalConfig {
             dist_ths: DIST_THS.to_vec(),
             min_recall: MIN_RECALL,
             min_precision: MIN_PRECISION,
+            bike_racks: BikeRacks::new(),
+            extent: None,
         }
+    }
+
+    /// The devkit's thresholds with the class range of a grid (Astyx, SPEC 9): boxes centred
+    /// outside `extent` are left out, ground truth and predictions alike; no empty-box filter.
+    pub fn within(extent: [f32; 4]) -> Self {
+        EvalConfig { extent: Some(extent), ..EvalConfig::detection_cvpr_2019(true) }
     }
 
     /// The box filter of this configuration.
     pub fn filter(&self, points: PointCount) -> Filter {
-        Filter { class_range: self.class_range.clone(), drop_empty: self.drop_empty, points }
+        Filter {
+            class_range: self.class_range.clone(),
+            drop_empty: self.drop_empty,
+            points,
+            bike_racks: self.bike_racks.clone(),
+            extent: self.extent,
+        }
     }
 }
 
