@@ -21,9 +21,10 @@ fn astyx_frames() -> Vec<Vec<RadarPoint>> {
     (320..325).filter_map(|i| kpbev::astyx::read_points(&root, i).ok()).collect()
 }
 
+/// The `q` quantile (nearest rank, `kpbev::demo::percentile`) of nanosecond samples, in ms.
 fn p(v: &mut [u64], q: f64) -> f64 {
-    v.sort_unstable();
-    v.get(((v.len().saturating_sub(1)) as f64 * q).round() as usize).copied().unwrap_or(0) as f64 / 1e6
+    let mut ms: Vec<f64> = v.iter().map(|&n| n as f64 / 1e6).collect();
+    kpbev::demo::percentile(&mut ms, q)
 }
 
 fn bench(c: &mut Criterion) {
@@ -42,7 +43,6 @@ fn bench(c: &mut Criterion) {
                 return;
             }
         };
-        gpu.set_profiling(true);
         let need = arena_bytes(&model, &caps).unwrap();
         let mut out = vec![Detection::default(); caps.max_detections as usize];
         let mut group = c.benchmark_group(preset.name());
@@ -65,7 +65,9 @@ fn bench(c: &mut Criterion) {
             });
         }
         group.finish();
-        // A few frames more for the backend's own timings.
+        // A few frames more for the backend's own timings, profiled (the latencies above ran
+        // without the profiling's query resolve and second readback).
+        gpu.set_profiling(true);
         let mut arena = vec![0u8; need];
         let mut det = Detector::new(&model, &caps, &mut arena).unwrap();
         let mut timed = kpbev::bench::Timed { g: &mut gpu, log: Vec::new() };

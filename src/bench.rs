@@ -3,7 +3,10 @@
 //! per stage and of the total, and the arena bytes. With
 //! `--backend wgpu` the CNN runs on the GPU backend, and the report adds the adapter, the
 //! grid upload, GPU execution and readback times, and per-dispatch GPU times (timestamp
-//! queries, where the adapter has them) with each conv's achieved GFLOP/s.
+//! queries, where the adapter has them) with each conv's achieved GFLOP/s. Those come from a
+//! second pass over the frames with the backend's profiling on: its query resolve and second
+//! readback are kept out of the stage table's times. Each pass first runs [`WARM_UP_FRAMES`]
+//! frames untimed (as `benches/torch_cnn.py` warms PyTorch up).
 
 use std::time::Instant;
 
@@ -51,7 +54,11 @@ fn ms_stats(v: &mut [f64]) -> (f64, f64, f64) {
     (percentile(v, 0.5), percentile(v, 0.99), max)
 }
 
-/// The GPU backend, keeping each frame's timings (profiling on).
+/// Frames run untimed before each timed pass (first-touch page faults, caches, the GPU
+/// driver's first submissions).
+pub const WARM_UP_FRAMES: usize = 2;
+
+/// The GPU backend, keeping each frame's timings (turn its profiling on first).
 #[cfg(feature = "gpu")]
 pub struct Timed<'g> {
     pub g: &'g mut WgpuBackbone,
@@ -128,15 +135,11 @@ pub fn bench(model: &[u8], input: &Input, o: Options) -> Result<String, String> 
     let mut arena = crate::arena::zeroed(need)?;
     let clock = Mono(Instant::now());
     let two = if two_threads { Some(crate::threads::TwoThreads::new()?) } else { None };
-    let mut det = Detector::new(model, &caps, &mut arena).map_err(|e| e.to_string())?;
-    det.set_clock(&clock);
-    if let Some(t) = &two {
-        det.set_fork(t);
-    }
-    det.set_dense(dense);
+    let setup = Setup { model, caps, clock: &clock, two: two.as_ref(), dense };
     let threads = threads_label(o);
     match backend {
         Backend::Cpu => {
+            let mut det = setup.detector(&mut arena)?;
             let times = run_frames(&mut det, pts, repeat, caps.max_detections)?;
             let mut r = stage_table(&times, need, threads);
             if worst_case {
@@ -148,7 +151,6 @@ pub fn bench(model: &[u8], input: &Input, o: Options) -> Result<String, String> 
         #[cfg(feature = "gpu")]
         Backend::Wgpu => {
             let mut g = WgpuBackbone::new(model).map_err(|e| e.to_string())?;
-            g.set_profiling(true);
             let head = format!(
                 "backend wgpu: {}, weights {:?}, timestamps {}\n",
                 kpbev_gpu::describe(&g.adapter_info()),
@@ -156,13 +158,22 @@ pub fn bench(model: &[u8], input: &Input, o: Options) -> Result<String, String> 
                 if g.has_timestamps() { "yes" } else { "no (per-op times absent)" }
             );
             let ops = g.plan().ops.clone();
+            // The latencies with profiling off (its default), then a profiled pass for the
+            // GPU's own table.
+            let times = {
+                let mut det = setup.detector(&mut arena)?;
+                det.set_backbone(&mut g);
+                run_frames(&mut det, pts, repeat, caps.max_detections)?
+            };
+            g.set_profiling(true);
             let mut timed = Timed { g: &mut g, log: Vec::new() };
+            let mut det = setup.detector(&mut arena)?;
             det.set_backbone(&mut timed);
-            let times = run_frames(&mut det, pts, repeat, caps.max_detections)?;
+            run_frames(&mut det, pts, repeat, caps.max_detections)?;
             let log = timed.log;
             Ok(format!(
                 "{head}{}{}",
-                stage_table(&times, need, "CPU stages on one thread, CNN on the GPU"),
+                stage_table(&times, need, &format!("CPU stages: {threads}; CNN on the GPU")),
                 gpu_table(&ops, &log)
             ))
         }
@@ -171,7 +182,34 @@ pub fn bench(model: &[u8], input: &Input, o: Options) -> Result<String, String> 
     }
 }
 
-/// Every frame `repeat` times, one `detect` each (reset between frames); the stage times.
+/// How each pass's detector is made: the model and capacities, the clock, the threads and
+/// the sparse / dense choice.
+struct Setup<'s> {
+    model: &'s [u8],
+    caps: Capacities,
+    clock: &'s Mono,
+    two: Option<&'s crate::threads::TwoThreads>,
+    dense: bool,
+}
+
+impl<'s> Setup<'s> {
+    /// A detector in `arena` (fails as `Detector::new` does).
+    fn detector<'a>(&self, arena: &'a mut [u8]) -> Result<Detector<'a>, String>
+    where
+        's: 'a,
+    {
+        let mut det = Detector::new(self.model, &self.caps, arena).map_err(|e| e.to_string())?;
+        det.set_clock(self.clock);
+        if let Some(t) = self.two {
+            det.set_fork(t);
+        }
+        det.set_dense(self.dense);
+        Ok(det)
+    }
+}
+
+/// [`WARM_UP_FRAMES`] frames untimed, then every frame `repeat` times, one `detect` each
+/// (reset between frames); the stage times of the timed frames.
 fn run_frames(
     det: &mut Detector<'_>,
     frames: &[RigFrame],
@@ -181,14 +219,17 @@ fn run_frames(
     let mut out = vec![Detection::default(); max_detections as usize];
     let mut times = Vec::new();
     let sweeps: Vec<Vec<_>> = frames.iter().map(|f| f.sweeps.iter().map(|s| s.radar_points()).collect()).collect();
-    for _ in 0..repeat {
-        for (f, pts) in frames.iter().zip(&sweeps) {
-            det.reset().map_err(|e| e.to_string())?;
-            for (s, p) in f.sweeps.iter().zip(pts) {
-                det.push_sweep(s.sensor, s.timestamp_us, &s.sensor_to_ego(), &Pose::IDENTITY, p)
-                    .map_err(|e| e.to_string())?;
-            }
-            det.detect(f.timestamp_us, &Pose::IDENTITY, &mut out).map_err(|e| e.to_string())?;
+    let n_warm = if frames.is_empty() { 0 } else { WARM_UP_FRAMES };
+    let warm_up = frames.iter().zip(&sweeps).cycle().take(n_warm);
+    let timed = (0..repeat).flat_map(|_| frames.iter().zip(&sweeps));
+    for (k, (f, pts)) in warm_up.chain(timed).enumerate() {
+        det.reset().map_err(|e| e.to_string())?;
+        for (s, p) in f.sweeps.iter().zip(pts) {
+            det.push_sweep(s.sensor, s.timestamp_us, &s.sensor_to_ego(), &Pose::IDENTITY, p)
+                .map_err(|e| e.to_string())?;
+        }
+        det.detect(f.timestamp_us, &Pose::IDENTITY, &mut out).map_err(|e| e.to_string())?;
+        if k >= n_warm {
             times.push(*det.stage_times());
         }
     }

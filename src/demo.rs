@@ -56,14 +56,14 @@ pub struct Summary {
     pub sheet_png: Option<PathBuf>,
 }
 
-/// The `p` quantile of `v` (nearest rank; sorts `v`).
+/// The `p` quantile of `v` by nearest rank: the value of rank ⌈p · n⌉ (at least 1) of the
+/// sorted values, computed as `examples/c`'s `example_percentile` computes it, so the Rust and
+/// C benchmarks report the same statistic (p99 of 80 frames is their maximum). Sorts `v`; 0
+/// for an empty `v`.
 pub fn percentile(v: &mut [f64], p: f64) -> f64 {
     v.sort_by(|a, b| a.total_cmp(b));
-    if v.is_empty() {
-        return 0.0;
-    }
-    let i = ((v.len() - 1) as f64 * p).round() as usize;
-    v[i.min(v.len() - 1)]
+    let rank = ((p * v.len() as f64 + 0.999_999) as usize).clamp(1, v.len().max(1));
+    v.get(rank - 1).copied().unwrap_or(0.0)
 }
 
 /// Loads the shipped model, or makes a random one (returned flag = random).
@@ -371,5 +371,21 @@ pub fn models_dir() -> PathBuf {
         here
     } else {
         PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::percentile;
+
+    #[test]
+    fn percentile_is_the_nearest_rank() {
+        let mut v: Vec<f64> = (1..=80).rev().map(f64::from).collect();
+        assert_eq!(percentile(&mut v, 0.99), 80.0);
+        assert_eq!(percentile(&mut v, 0.5), 40.0);
+        let mut w: Vec<f64> = (1..=1000).map(f64::from).collect();
+        assert_eq!((percentile(&mut w, 0.99), percentile(&mut w, 0.5)), (990.0, 500.0));
+        assert_eq!(percentile(&mut [7.0], 0.99), 7.0);
+        assert_eq!(percentile(&mut [], 0.5), 0.0);
     }
 }

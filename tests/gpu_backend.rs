@@ -161,6 +161,53 @@ fn gpu_rejects_another_models_frames_and_keeps_the_detector() {
     assert_eq!(bits(&out[..n]), bits(&o2[..n2]));
 }
 
+/// A backbone that hands the GPU backend head-map slices one value short (`short`), or the
+/// detector's own.
+struct Shortened<'g> {
+    g: &'g mut WgpuBackbone,
+    short: bool,
+}
+
+impl kpbev_core::Backbone for Shortened<'_> {
+    fn forward(
+        &mut self,
+        cfg: &kpbev_core::Config,
+        grids: kpbev_core::Grids<'_>,
+        cls: &mut [f32],
+        reg: &mut [f32],
+    ) -> Result<(), kpbev_core::Error> {
+        let n = cls.len() - usize::from(self.short);
+        self.g.forward(cfg, grids, &mut cls[..n], reg)
+    }
+}
+
+/// A call against the backend's contract is `Internal` (a bug, not "no GPU": a caller must
+/// not fall back to the CPU on it), and the backend stays usable: the next frame with the
+/// detector's own slices gives the CPU's boxes.
+#[test]
+fn contract_breach_is_internal_and_the_backend_recovers() {
+    let Some(frames) = astyx_frames(200..201) else { return };
+    let caps = caps(1);
+    let m = model(&reduced_config(Preset::KpbevSs), 1, Dtype::F32);
+    let Some(mut g) = gpu(&m) else { return };
+    let mut short = Shortened { g: &mut g, short: true };
+    let mut arena = Vec::new();
+    let mut det = local(&m, &caps, &mut arena);
+    det.set_backbone(&mut short);
+    let mut out = out_buf(&caps);
+    det.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, &frames[0]).unwrap();
+    let e = det.detect(0, &Pose::IDENTITY, &mut out).unwrap_err();
+    assert!(matches!(e, kpbev_core::Error::Internal { .. }), "{e:?}");
+    let mut whole = Shortened { g: &mut g, short: false };
+    let mut det = local(&m, &caps, &mut arena);
+    det.set_backbone(&mut whole);
+    let (_, _, n) = run(&mut det, &frames[0], &mut out);
+    let mut cpu = detector(&m, &caps);
+    let mut o2 = out_buf(&caps);
+    let (_, _, n2) = run(&mut cpu, &frames[0], &mut o2);
+    same_boxes("after the breach", &out[..n], &o2[..n2]);
+}
+
 #[test]
 fn unknown_adapter_name_is_backend_unavailable() {
     let e = kpbev_gpu::adapter::find_adapter(wgpu_all(), Some("no adapter is called this")).unwrap_err();

@@ -237,11 +237,13 @@ int main(int argc, char **argv) {
     qsort(cpu, frames_n, sizeof *cpu, example_cmp_u64);
     printf("soak: %u frames, %zu boxes (%.1f a frame), arena %zu bytes\n", frames_n, total_boxes,
            (double)total_boxes / frames_n, need);
-    printf("soak: latency push+detect ms: p50 %.3f  p99 %.3f  max %.3f\n", lat[frames_n / 2] / 1e6,
-           lat[(size_t)(frames_n * 0.99)] / 1e6, lat[frames_n - 1] / 1e6);
+    printf("soak: latency push+detect ms: p50 %.3f  p99 %.3f  max %.3f\n",
+           example_percentile(lat, frames_n, 0.50) / 1e6, example_percentile(lat, frames_n, 0.99) / 1e6,
+           lat[frames_n - 1] / 1e6);
     printf("soak: resident memory KiB: after %u frames %ld, at the end %ld\n", REPLAY, rss_warm, rss_end);
-    printf("soak: CPU time push+detect ms: p50 %.3f  p99 %.3f  max %.3f\n", cpu[frames_n / 2] / 1e6,
-           cpu[(size_t)(frames_n * 0.99)] / 1e6, cpu[frames_n - 1] / 1e6);
+    printf("soak: CPU time push+detect ms: p50 %.3f  p99 %.3f  max %.3f\n",
+           example_percentile(cpu, frames_n, 0.50) / 1e6, example_percentile(cpu, frames_n, 0.99) / 1e6,
+           cpu[frames_n - 1] / 1e6);
     if (cpu[frames_n - 1] > bound + ALLOWANCE_NS) {
         fprintf(stderr, "a frame took %.3f ms of CPU time: beyond the worst-case bound %.3f ms + %.1f ms\n",
                 cpu[frames_n - 1] / 1e6, bound / 1e6, ALLOWANCE_NS / 1e6);

@@ -306,7 +306,7 @@ impl WgpuBackbone {
     pub fn run(&mut self, grids: Grids<'_>, cls: &mut [f32], reg: &mut [f32]) -> Result<(), GpuError> {
         let (cls_len, reg_len) = (self.plan.cls_len, self.plan.reg_len);
         let (Some(cls), Some(reg)) = (cls.get_mut(..cls_len), reg.get_mut(..reg_len)) else {
-            return Err(GpuError::Device("head map slices shorter than the plan".into()));
+            return Err(GpuError::Internal("head map slices shorter than the GPU plan's"));
         };
         let t0 = Instant::now();
         for (i, slot) in self.plan.grids.iter().enumerate() {
@@ -317,7 +317,7 @@ impl WgpuBackbone {
                 Grids::F16(g) => self.staging.extend(g[i].iter().take(slot.len).map(|v| v.to_f32())),
             }
             if self.staging.len() != slot.len {
-                return Err(GpuError::Device(format!("grid {i} has {} of {} values", self.staging.len(), slot.len)));
+                return Err(GpuError::Internal("a grid shorter than its GPU plan slot"));
             }
             self.gpu.queue.write_buffer(
                 &self.bufs[slot.dst.buf.index()],
@@ -371,6 +371,8 @@ impl WgpuBackbone {
         }
         self.gpu.queue.submit([enc.finish()]);
 
+        // Each mapping is a guard that unmaps when dropped, so an error below leaves no
+        // buffer mapped (a mapped buffer would fail every later frame).
         let maps = map_read(&self.gpu, &self.readback)?;
         let stamps = match (timed, self.queries.as_ref()) {
             (true, Some(q)) => Some(map_read(&self.gpu, &q.read)?),
@@ -378,7 +380,7 @@ impl WgpuBackbone {
         };
         let t2 = Instant::now();
         {
-            let view = maps.get_mapped_range().map_err(dev("mapping the head maps"))?;
+            let view = maps.slice.get_mapped_range().map_err(dev("mapping the head maps"))?;
             let vals: &[f32] = bytemuck::try_cast_slice(&view).map_err(dev("head map bytes"))?;
             let (c, r) = vals.split_at(cls_len.min(vals.len()));
             cls.copy_from_slice(c.get(..cls_len).unwrap_or(&[]));
@@ -386,11 +388,11 @@ impl WgpuBackbone {
                 reg.copy_from_slice(r);
             }
         }
-        self.readback.unmap();
+        drop(maps);
         let t3 = Instant::now();
         if let (Some(s), Some(q)) = (stamps, self.queries.as_ref()) {
             {
-                let view = s.get_mapped_range().map_err(dev("mapping the timestamps"))?;
+                let view = s.slice.get_mapped_range().map_err(dev("mapping the timestamps"))?;
                 let ticks: &[u64] = bytemuck::try_cast_slice(&view).map_err(dev("timestamp bytes"))?;
                 for (i, (t, op)) in self.times.ops_ns.iter_mut().zip(self.plan.ops.iter()).enumerate() {
                     *t = match (op, ticks.get(2 * i), ticks.get(2 * i + 1)) {
@@ -400,7 +402,7 @@ impl WgpuBackbone {
                     };
                 }
             }
-            q.read.unmap();
+            drop(s);
         }
         if self.profiling {
             self.times.upload_ns = (t1 - t0).as_nanos() as u64;
@@ -428,8 +430,20 @@ impl Backbone for WgpuBackbone {
     }
 }
 
+/// A buffer mapped for reading; unmapped when dropped.
+struct Mapped<'b> {
+    buf: &'b wgpu::Buffer,
+    slice: wgpu::BufferSlice<'b>,
+}
+
+impl Drop for Mapped<'_> {
+    fn drop(&mut self) {
+        self.buf.unmap();
+    }
+}
+
 /// Maps `buf` for reading and waits for it.
-fn map_read<'b>(gpu: &Gpu, buf: &'b wgpu::Buffer) -> Result<wgpu::BufferSlice<'b>, GpuError> {
+fn map_read<'b>(gpu: &Gpu, buf: &'b wgpu::Buffer) -> Result<Mapped<'b>, GpuError> {
     let slice = buf.slice(..);
     let (tx, rx) = mpsc::channel();
     slice.map_async(wgpu::MapMode::Read, move |r| {
@@ -437,7 +451,7 @@ fn map_read<'b>(gpu: &Gpu, buf: &'b wgpu::Buffer) -> Result<wgpu::BufferSlice<'b
     });
     gpu.device.poll(wgpu::PollType::wait_indefinitely()).map_err(dev("waiting for the GPU"))?;
     match rx.recv() {
-        Ok(Ok(())) => Ok(slice),
+        Ok(Ok(())) => Ok(Mapped { buf, slice }),
         Ok(Err(e)) => Err(GpuError::Device(format!("readback: {e}"))),
         Err(e) => Err(GpuError::Device(format!("readback: {e}"))),
     }

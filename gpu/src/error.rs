@@ -1,6 +1,7 @@
 //! Errors of the GPU backend. Each maps onto the core's typed [`kpbev_core::Error`] (and so
-//! onto a C status): a bad model stays a model error, everything about the GPU itself is
-//! `BackendUnavailable`; the message says what happened.
+//! onto a C status): a bad model stays a model error, a call against the backend's contract
+//! is `Internal` (through the detector, a bug: never a reason to fall back to the CPU),
+//! everything about the GPU itself is `BackendUnavailable`; the message says what happened.
 
 use core::fmt;
 
@@ -14,6 +15,10 @@ pub enum GpuError {
     /// The adapter refused the device, a buffer is beyond its limits, a shader failed to
     /// build, the device was lost or a readback failed.
     Device(String),
+    /// `run` was called against its contract: head-map slices shorter than the plan's, or a
+    /// grid of another length than its plan slot. The detector never does this, so through
+    /// it this is a bug of kpbev.
+    Internal(&'static str),
 }
 
 impl fmt::Display for GpuError {
@@ -25,6 +30,7 @@ impl fmt::Display for GpuError {
             }
             GpuError::NoAdapter { backends, name: None } => write!(f, "no GPU adapter on backends {backends}"),
             GpuError::Device(m) => write!(f, "GPU device error: {m}"),
+            GpuError::Internal(what) => write!(f, "GPU backend called against its contract: {what}"),
         }
     }
 }
@@ -41,7 +47,8 @@ impl From<GpuError> for kpbev_core::Error {
     fn from(e: GpuError) -> Self {
         match e {
             GpuError::Model(m) => m,
-            _ => kpbev_core::Error::BackendUnavailable,
+            GpuError::Internal(what) => kpbev_core::Error::Internal { what },
+            GpuError::NoAdapter { .. } | GpuError::Device(_) => kpbev_core::Error::BackendUnavailable,
         }
     }
 }
