@@ -12,10 +12,26 @@ pub struct Canvas {
     pub data: Vec<u8>,
 }
 
+/// The largest picture drawn (pixels): 64 Mpx, 192 MiB of RGB. A model's grid sets a BEV
+/// picture's size (up to 8192 cells a side, of any cell size), so its size is checked.
+pub const MAX_PIXELS: usize = 1 << 26;
+
 impl Canvas {
-    /// A white canvas.
+    /// A white canvas (for the fixed-size pictures: the PR-curve plot).
     pub fn new(width: usize, height: usize) -> Self {
         Canvas { width, height, data: vec![255; width * height * 3] }
+    }
+
+    /// A white canvas of a size that comes from input; an error above [`MAX_PIXELS`] or when
+    /// its memory cannot be had.
+    pub fn try_new(width: usize, height: usize) -> Result<Self, String> {
+        let px = width.checked_mul(height).filter(|&p| p <= MAX_PIXELS).ok_or_else(|| {
+            format!("a {width} x {height} picture is over MAX_PIXELS ({MAX_PIXELS}): use a smaller --scale")
+        })?;
+        let mut data = Vec::new();
+        data.try_reserve_exact(3 * px).map_err(|_| format!("cannot allocate a {width} x {height} picture"))?;
+        data.resize(3 * px, 255);
+        Ok(Canvas { width, height, data })
     }
 
     /// Sets a pixel (ignored outside the canvas).

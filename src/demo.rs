@@ -123,7 +123,7 @@ pub fn run(
         let f = frame_draw(root, *id, dets)?;
         let scene = f.scene(grid, &model_label, 8.0);
         let path = dir.join(format!("bev-{id:06}.png"));
-        write(&path, &encode_png(&render(&scene))?)?;
+        write(&path, &encode_png(&render(&scene)?)?)?;
         s.png = Some(path);
         // The PR curves of the evaluation.
         let path = dir.join("pr-curves.png");
@@ -141,7 +141,7 @@ pub fn run(
         let scenes: Vec<Scene> = frames.iter().map(|f| f.scene(grid, &model_label, 3.0)).collect();
         let heading = format!("kpbev demo: astyx frames, {} of {} | model {model_label}", scenes.len(), ids.len());
         let path = dir.join("contact-sheet.png");
-        write(&path, &encode_png(&contact_sheet(&scenes, SHEET.1, &heading))?)?;
+        write(&path, &encode_png(&contact_sheet(&scenes, SHEET.1, &heading)?)?)?;
         s.sheet_png = Some(path);
     }
     s.detections = detections;

@@ -388,10 +388,11 @@ fn title(scene: &Scene<'_>) -> String {
     t
 }
 
-/// Draws the full picture (see [`layout`]).
-pub fn render(scene: &Scene<'_>) -> Canvas {
+/// Draws the full picture (see [`layout`]); an error when it would be over
+/// [`crate::canvas::MAX_PIXELS`] (a large grid at a large scale).
+pub fn render(scene: &Scene<'_>) -> Result<Canvas, String> {
     let l = layout(&scene.grid, scene.scale);
-    let mut cv = Canvas::new(l.width, l.height);
+    let mut cv = Canvas::try_new(l.width, l.height)?;
     let view = View { grid: scene.grid, s: scene.scale, ox: l.plot.x as f32, oy: l.plot.y as f32 };
     draw_plot(&mut cv, &view, scene, false);
     draw_axes(&mut cv, &view);
@@ -399,34 +400,36 @@ pub fn render(scene: &Scene<'_>) -> Canvas {
     let t = title(scene);
     let font = if text_width(&t, 2) <= l.width as i64 - 16 { 2 } else { 1 };
     cv.text(8, 10, &t, font, INK);
-    cv
+    Ok(cv)
 }
 
-/// A small picture of one frame: its id and counts, the plot with the sensor and a scale bar.
-pub fn render_thumb(scene: &Scene<'_>) -> Canvas {
+/// A small picture of one frame: its id and counts, the plot with the sensor and a scale bar
+/// (an error as [`render`]'s).
+pub fn render_thumb(scene: &Scene<'_>) -> Result<Canvas, String> {
     let (pw, ph) = (
         ((scene.grid.y_max - scene.grid.y_min) * scene.scale).round() as i64,
         ((scene.grid.x_max - scene.grid.x_min) * scene.scale).round() as i64,
     );
-    let mut cv = Canvas::new((pw + 12) as usize, (ph + 34) as usize);
+    let mut cv = Canvas::try_new((pw + 12) as usize, (ph + 34) as usize)?;
     let view = View { grid: scene.grid, s: scene.scale, ox: 6.0, oy: 26.0 };
     draw_plot(&mut cv, &view, scene, true);
     // The frame's id alone (the sheet's heading says which dataset).
     let id = scene.frame.split_whitespace().last().unwrap_or("");
     let t = format!("{id}: {} labels, {} predictions", scene.ground_truth.len(), scene.shown());
     cv.text(6, 8, &t, if text_width(&t, 2) <= pw + 8 { 2 } else { 1 }, INK);
-    cv
+    Ok(cv)
 }
 
-/// Several frames as thumbnails, `cols` a row, under a title and a one-line legend.
-pub fn contact_sheet(scenes: &[Scene<'_>], cols: usize, heading: &str) -> Canvas {
-    let thumbs: Vec<Canvas> = scenes.iter().map(render_thumb).collect();
+/// Several frames as thumbnails, `cols` a row, under a title and a one-line legend (an error
+/// as [`render`]'s, for the sheet as a whole too).
+pub fn contact_sheet(scenes: &[Scene<'_>], cols: usize, heading: &str) -> Result<Canvas, String> {
+    let thumbs: Vec<Canvas> = scenes.iter().map(render_thumb).collect::<Result<_, _>>()?;
     let cols = cols.max(1);
     let (tw, th) = thumbs.first().map_or((300, 300), |t| (t.width as i64, t.height as i64));
     let rows = thumbs.len().div_ceil(cols).max(1) as i64;
     let head = 64;
     let width = (cols as i64 * tw).max(560);
-    let mut cv = Canvas::new(width as usize, (head + rows * th) as usize);
+    let mut cv = Canvas::try_new(width as usize, (head + rows * th) as usize)?;
     let font = if text_width(heading, 2) <= width - 16 { 2 } else { 1 };
     cv.text(8, 8, heading, font, INK);
     let (mut x, y) = (8, 30);
@@ -457,7 +460,7 @@ pub fn contact_sheet(scenes: &[Scene<'_>], cols: usize, heading: &str) -> Canvas
     for (k, t) in thumbs.iter().enumerate() {
         cv.blit(t, (k % cols) as i64 * tw, head + (k / cols) as i64 * th);
     }
-    cv
+    Ok(cv)
 }
 
 #[cfg(test)]
@@ -492,7 +495,7 @@ mod tests {
         let gt = [DrawBox { x: 8.0, y: 0.0, yaw: 0.3, length: 4.0, width: 2.0 }];
         let pr = [(DrawBox { x: 12.0, y: -3.0, yaw: 0.0, length: 4.0, width: 2.0 }, 0.9)];
         let sc = scene(&pts, &gt, &pr, false);
-        let cv = render(&sc);
+        let cv = render(&sc).unwrap();
         let l = layout(&sc.grid, 10.0);
         assert_eq!((cv.width, cv.height), (l.width, l.height));
         assert!(count(&cv, GT) > 50, "gt box drawn");
@@ -516,10 +519,10 @@ mod tests {
     #[test]
     fn predictions_below_the_threshold_only_on_request() {
         let pr = [(DrawBox { x: 12.0, y: -3.0, yaw: 0.0, length: 4.0, width: 2.0 }, 0.2)];
-        let off = render(&scene(&[], &[], &pr, false));
+        let off = render(&scene(&[], &[], &pr, false)).unwrap();
         assert_eq!(count(&off, PRED_LOW), 0);
         assert!(count(&off, PRED) < 200, "only the legend's swatch");
-        let on = render(&scene(&[], &[], &pr, true));
+        let on = render(&scene(&[], &[], &pr, true)).unwrap();
         assert!(count(&on, PRED_LOW) > 20);
     }
 
@@ -534,10 +537,21 @@ mod tests {
     }
 
     #[test]
+    fn a_picture_over_max_pixels_is_an_error() {
+        // A grid of 8192 cells of 10 m a side (allowed by the core) at 4 px/m: 327,680 px a side.
+        let mut big = scene(&[], &[], &[], false);
+        big.grid = Grid { x_min: 0.0, x_max: 81_920.0, y_min: -40_960.0, y_max: 40_960.0, cell: 10.0 };
+        big.scale = 4.0;
+        for e in [render(&big).err(), render_thumb(&big).err(), contact_sheet(&[big], 1, "s").err()] {
+            assert!(e.is_some_and(|e| e.contains("MAX_PIXELS")));
+        }
+    }
+
+    #[test]
     fn contact_sheet_tiles_thumbnails() {
         let scenes: Vec<Scene> = (0..6).map(|_| scene(&[], &[], &[], false)).collect();
-        let thumb = render_thumb(&scenes[0]);
-        let cv = contact_sheet(&scenes, 3, "sheet");
+        let thumb = render_thumb(&scenes[0]).unwrap();
+        let cv = contact_sheet(&scenes, 3, "sheet").unwrap();
         assert_eq!(cv.width, (3 * thumb.width).max(560));
         assert_eq!(cv.height, 64 + 2 * thumb.height);
     }

@@ -68,7 +68,7 @@ pub fn run(a: Args, ctx: &Ctx) -> Result<()> {
         model,
         half_fov_deg: Some(astyx::HALF_FOV_DEG),
     };
-    let png = kpbev::canvas::encode_png(&kpbev::render::render(&scene)).msg()?;
+    let png = kpbev::canvas::encode_png(&kpbev::render::render(&scene).msg()?).msg()?;
     write(&a.out, png)?;
     ctx.note(format_args!("wrote {}", a.out.display()));
     Ok(())
