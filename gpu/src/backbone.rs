@@ -60,7 +60,7 @@ pub struct WgpuBackbone {
     conv: [wgpu::ComputePipeline; 4],
     up: wgpu::ComputePipeline,
     /// Per op: bind group and workgroup counts (`None` for copies).
-    dispatches: Vec<Option<(wgpu::BindGroup, [u32; 2])>>,
+    dispatches: Vec<Option<(wgpu::BindGroup, [u32; 3])>>,
     readback: wgpu::Buffer,
     staging: Vec<f32>,
     errors: Arc<Mutex<Vec<String>>>,
@@ -338,7 +338,7 @@ impl WgpuBackbone {
                     4 * dst.off as u64,
                     4 * *len as u64,
                 ),
-                (_, Some((group, [x, y]))) => {
+                (_, Some((group, [x, y, z]))) => {
                     let writes = self.queries.as_ref().filter(|_| timed).map(|q| wgpu::ComputePassTimestampWrites {
                         query_set: &q.set,
                         beginning_of_pass_write_index: Some(2 * i as u32),
@@ -351,7 +351,7 @@ impl WgpuBackbone {
                         _ => &self.up,
                     });
                     pass.set_bind_group(0, group, &[]);
-                    pass.dispatch_workgroups(*x, *y, 1);
+                    pass.dispatch_workgroups(*x, *y, *z);
                 }
                 _ => {}
             }
@@ -510,18 +510,20 @@ fn u(v: usize, what: &str) -> Result<u32, GpuError> {
 }
 
 /// The 16-word parameter block and workgroup counts of an op (`None` block for copies).
-fn op_params(op: &Op, max_groups: u32) -> Result<(Option<[u32; 16]>, [u32; 2]), GpuError> {
+fn op_params(op: &Op, max_groups: u32) -> Result<(Option<[u32; 16]>, [u32; 3]), GpuError> {
     let too_many =
         |n: usize| GpuError::Device(format!("{n} workgroups exceed the adapter's {max_groups} per dimension"));
     match *op {
         Op::Conv { layer, src, dst, h, w, stride, accumulate, relu, .. } => {
             let oh = kpbev_core::internal::nn::conv::out_size(h, layer.k, stride);
             let ow = kpbev_core::internal::nn::conv::out_size(w, layer.k, stride);
-            let tiles_x = ow.div_ceil(TILE);
-            let groups = tiles_x * oh.div_ceil(TILE);
+            // Workgroups: x = tile column, y = tile row, z = 8-channel group, each within the
+            // adapter's per-dimension limit (65535 by default: 524,280 cells a side, far past
+            // the core's 8192).
+            let (tiles_x, tiles_y) = (ow.div_ceil(TILE), oh.div_ceil(TILE));
             let chans = layer.c_out.div_ceil(CO);
-            if groups > max_groups as usize || chans > max_groups as usize {
-                return Err(too_many(groups.max(chans)));
+            if let Some(&n) = [tiles_x, tiles_y, chans].iter().find(|&&n| n > max_groups as usize) {
+                return Err(too_many(n));
             }
             let flags = u32::from(accumulate) | (u32::from(relu) << 1);
             let p = [
@@ -538,11 +540,11 @@ fn op_params(op: &Op, max_groups: u32) -> Result<(Option<[u32; 16]>, [u32; 2]), 
                 u(layer.w_off, "weight offset")?,
                 u(layer.b_off, "bias offset")?,
                 flags,
-                u(tiles_x, "tiles")?,
+                0,
                 0,
                 0,
             ];
-            Ok((Some(p), [u(groups, "workgroups")?, u(chans, "workgroups")?]))
+            Ok((Some(p), [u(tiles_x, "workgroups")?, u(tiles_y, "workgroups")?, u(chans, "workgroups")?]))
         }
         Op::Upsample { src, dst, c, h, w } => {
             let total = c * 4 * h * w;
@@ -570,8 +572,33 @@ fn op_params(op: &Op, max_groups: u32) -> Result<(Option<[u32; 16]>, [u32; 2]), 
                 0,
                 0,
             ];
-            Ok((Some(p), [u(x, "workgroups")?, u(y, "workgroups")?]))
+            Ok((Some(p), [u(x, "workgroups")?, u(y, "workgroups")?, 1]))
         }
-        Op::Copy { .. } => Ok((None, [0, 0])),
+        Op::Copy { .. } => Ok((None, [0, 0, 0])),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use kpbev_core::{Config, GridKind, Preset, Size};
+
+    /// A grid of 2048 cells a side (1024 m at 0.5 m, inside the core's 8192) fits the default
+    /// 65535 workgroups per dimension: its first convs have 256 × 256 tiles, which one
+    /// dimension of tiles (65,536) did not.
+    #[test]
+    fn large_grids_fit_the_dispatch_limits() {
+        let mut cfg = Config::preset(Preset::PointPillarsSs, GridKind::Astyx, Size::Compact);
+        (cfg.grid.x_min, cfg.grid.x_max, cfg.grid.y_min, cfg.grid.y_max) = (0.0, 1024.0, -512.0, 512.0);
+        let plan = plan(&cfg).expect("plan");
+        let mut widest = [0u32; 3];
+        for op in &plan.ops {
+            let (_, n) = op_params(op, 65_535).expect("within the limits");
+            if matches!(op, Op::Conv { .. }) {
+                widest = [0, 1, 2].map(|d| widest[d].max(n[d]));
+            }
+        }
+        assert_eq!(widest[..2], [256, 256]);
+        assert!(matches!(op_params(&plan.ops[0], 255), Err(GpuError::Device(_))), "256 tiles over a 255 limit");
     }
 }

@@ -1,9 +1,9 @@
 // k×k conv (k = 1 or 3, stride 1 or 2, padding k/2) over [C, H, W] f32 maps, with folded
 // BatchNorm (bias), optional residual (the old value of dst) and ReLU.
 //
-// One workgroup computes an 8×8 tile of output pixels for 8 output channels; each of its
-// 64 invocations owns one pixel and keeps 8 accumulators. Input channels are staged 8 at a
-// time into workgroup memory (the input patch of the tile, and the 8×8 filters): 11.5 KiB,
+// One workgroup (x: tile column, y: tile row, z: group of 8 output channels) computes an
+// 8×8 tile of output pixels for 8 output channels; each of its 64 invocations owns one pixel
+// and keeps 8 accumulators. Input channels are staged 8 at a time into workgroup memory (the input patch of the tile, and the 8×8 filters): 11.5 KiB,
 // inside the 16 KiB of `Limits::default()`. Every output is written by exactly one
 // invocation in a fixed summation order, so results are the same run to run.
 //
@@ -15,7 +15,7 @@ struct Params {
     c_in: u32, c_out: u32, h: u32, w: u32,
     oh: u32, ow: u32, k: u32, stride: u32,
     src_off: u32, dst_off: u32, w_off: u32, b_off: u32,
-    flags: u32, tiles_x: u32, pad0: u32, pad1: u32,
+    flags: u32, pad0: u32, pad1: u32, pad2: u32,
 }
 
 override K: u32 = 3u;
@@ -40,9 +40,9 @@ var<workgroup> ws: array<f32, 576>;  // CO * CI * 9
 
 @compute @workgroup_size(64)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) li: u32) {
-    let tx = wg.x % p.tiles_x;
-    let ty = wg.x / p.tiles_x;
-    let co0 = wg.y * CO;
+    let tx = wg.x;
+    let ty = wg.y;
+    let co0 = wg.z * CO;
     let lx = li % TILE;
     let ly = li / TILE;
     let ox = tx * TILE + lx;
