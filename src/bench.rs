@@ -72,6 +72,10 @@ impl Backbone for Timed<'_> {
         self.log.push(self.g.times().clone());
         Ok(())
     }
+
+    fn weights_id(&self) -> Option<u64> {
+        self.g.weights_id()
+    }
 }
 
 /// How the benchmark runs.

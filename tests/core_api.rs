@@ -61,12 +61,13 @@ fn full_size_frame_per_preset() {
 }
 
 /// A backend that replays recorded head maps (NaN where a test put them) and checks it is
-/// handed real grids; it fails while `fail` is set.
+/// handed real grids; it fails while `fail` is set, and reports `weights` as its weights id.
 struct Replay {
     cls: Vec<f32>,
     reg: Vec<f32>,
     calls: &'static AtomicU64,
     fail: &'static AtomicBool,
+    weights: Option<u64>,
 }
 
 /// Leaked counters for a `Replay`: its calls and its failure switch.
@@ -96,6 +97,10 @@ impl kpbev_core::Backbone for Replay {
         self.calls.fetch_add(1, Ordering::Relaxed);
         Ok(())
     }
+
+    fn weights_id(&self) -> Option<u64> {
+        self.weights
+    }
 }
 
 #[test]
@@ -116,7 +121,7 @@ fn nonfinite_head_outputs_and_a_failing_backbone() {
     let best = (0..plane).max_by(|&a, &b| cls[a].total_cmp(&cls[b])).unwrap();
     reg[2 * plane + best] = f32::NAN; // its x offset
     let (calls, fail) = replay_state();
-    let backend: &'static mut Replay = Box::leak(Box::new(Replay { cls, reg, calls, fail }));
+    let backend: &'static mut Replay = Box::leak(Box::new(Replay { cls, reg, calls, fail, weights: None }));
     let mut det = detector(model, &caps);
     det.set_backbone(backend);
     det.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, &frames[0]).unwrap();
@@ -153,11 +158,45 @@ fn a_plugged_in_backbone_replaces_the_cpu_one() {
     let want = bits(&out[..n]);
     let (cls, reg) = cpu.head_maps().map(|(c, r)| (c.to_vec(), r.to_vec())).unwrap();
     let (calls, fail) = replay_state();
-    let backend: &'static mut Replay = Box::leak(Box::new(Replay { cls, reg, calls, fail }));
+    let backend: &'static mut Replay = Box::leak(Box::new(Replay { cls, reg, calls, fail, weights: None }));
     let mut det = detector(model, &caps);
     det.set_backbone(backend);
     det.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, &frames[0]).unwrap();
     let m = det.detect(0, &Pose::IDENTITY, &mut out).unwrap();
     assert_eq!(bits(&out[..m]), want);
     assert_eq!(calls.load(Ordering::Relaxed), 1, "the plugged-in backbone was not used");
+}
+
+/// A backbone holding another file's weights (same config, another seed) is refused before
+/// anything runs, and the detector answers as before; one with the detector's weights id
+/// runs. The id tells the seeds apart and is the same for two detectors of one file.
+#[test]
+fn a_backbone_with_another_files_weights_is_refused() {
+    let Some(frames) = astyx_frames(9..10) else { return };
+    let caps = caps(1);
+    let cfg = reduced_config(Preset::KpbevSs);
+    let (a, b) = (model(&cfg, 1, Dtype::F32), model(&cfg, 2, Dtype::F32));
+    let mut det = detector(&a, &caps);
+    let other = detector(&b, &caps).weights_id();
+    assert_ne!(det.weights_id(), other, "two seeds, one config");
+    assert_eq!(det.weights_id(), detector(&a, &caps).weights_id());
+    let mut out = out_buf(&caps);
+    det.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, &frames[0]).unwrap();
+    let n = det.detect(0, &Pose::IDENTITY, &mut out).unwrap();
+    let want = bits(&out[..n]);
+    let (cls, reg) = det.head_maps().map(|(c, r)| (c.to_vec(), r.to_vec())).unwrap();
+    let stats = *det.stats();
+    let (calls, fail) = replay_state();
+    let wrong: &'static mut Replay =
+        Box::leak(Box::new(Replay { cls: cls.clone(), reg: reg.clone(), calls, fail, weights: Some(other) }));
+    det.set_backbone(wrong);
+    let e = det.detect(0, &Pose::IDENTITY, &mut out).unwrap_err();
+    assert!(matches!(e, kpbev_core::Error::UnsupportedModel { .. }), "{e:?}");
+    assert_eq!((calls.load(Ordering::Relaxed), *det.stats()), (0, stats), "nothing ran");
+    let right: &'static mut Replay =
+        Box::leak(Box::new(Replay { cls, reg, calls, fail, weights: Some(det.weights_id()) }));
+    det.set_backbone(right);
+    let m = det.detect(0, &Pose::IDENTITY, &mut out).unwrap();
+    assert_eq!(bits(&out[..m]), want);
+    assert_eq!(calls.load(Ordering::Relaxed), 1);
 }

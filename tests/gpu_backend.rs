@@ -208,6 +208,32 @@ fn contract_breach_is_internal_and_the_backend_recovers() {
     same_boxes("after the breach", &out[..n], &o2[..n2]);
 }
 
+/// A GPU backend built from another file with the same config (another seed) is refused by
+/// the detector (its weights id), and one built from the detector's file, also in F16
+/// (packed as f16 and, without SHADER_F16, widened), is accepted.
+#[test]
+fn gpu_of_another_seed_is_refused() {
+    let Some(frames) = astyx_frames(200..201) else { return };
+    let caps = caps(1);
+    let cfg = reduced_config(Preset::KpbevSs);
+    let (a, b) = (model(&cfg, 1, Dtype::F32), model(&cfg, 2, Dtype::F32));
+    let Some(mut g) = gpu(&b) else { return };
+    let mut arena = Vec::new();
+    let mut det = local(&a, &caps, &mut arena);
+    det.set_backbone(&mut g);
+    let mut out = out_buf(&caps);
+    det.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, &frames[0]).unwrap();
+    let e = det.detect(0, &Pose::IDENTITY, &mut out).unwrap_err();
+    assert!(matches!(e, kpbev_core::Error::UnsupportedModel { .. }), "{e:?}");
+    for file in [a.clone(), model(&cfg, 1, Dtype::F16)] {
+        let Some(mut g) = gpu(&file) else { return };
+        let mut arena = Vec::new();
+        let mut det = local(&file, &caps, &mut arena);
+        det.set_backbone(&mut g);
+        run(&mut det, &frames[0], &mut out);
+    }
+}
+
 #[test]
 fn unknown_adapter_name_is_backend_unavailable() {
     let e = kpbev_gpu::adapter::find_adapter(wgpu_all(), Some("no adapter is called this")).unwrap_err();

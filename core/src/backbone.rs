@@ -25,4 +25,12 @@ pub trait Backbone: Send {
     /// regression `reg` (`[groups · 6, Hh, Wh]`) for `grids`. An error is returned by
     /// `Detector::detect` unchanged; the sweeps stay stored.
     fn forward(&mut self, cfg: &Config, grids: Grids<'_>, cls: &mut [f32], reg: &mut [f32]) -> Result<(), Error>;
+
+    /// The [`crate::Detector::weights_id`] of the model file whose weights this backbone holds,
+    /// for a backbone with its own copy: `detect` refuses one whose id is not the detector's
+    /// (`UnsupportedModel`, nothing changed), so another file's weights with the same config
+    /// never run in its place. `None` (the default): not checked.
+    fn weights_id(&self) -> Option<u64> {
+        None
+    }
 }

@@ -75,6 +75,8 @@ pub struct Detector<'a> {
     fork: Option<&'a dyn crate::par::Fork>,
     dense: bool,
     backbone: Option<&'a mut dyn Backbone>,
+    /// The packed weights' id (`weights_id`).
+    weights_id: u64,
     /// Whether the pool holds the head maps of the last `detect` that reached the heads (the
     /// point stages of a later one write over them: `head_maps`).
     heads: bool,
@@ -111,6 +113,7 @@ impl<'a> Detector<'a> {
             fork: None,
             dense: false,
             backbone: None,
+            weights_id: 0,
             heads: false,
             _not_sync: PhantomData,
         };
@@ -124,7 +127,7 @@ impl<'a> Detector<'a> {
     fn init<T: Elem>(&mut self, st: &SafeTensors<'_>) -> Result<(), Error> {
         let mut c = Carver::new(&mut *self.arena);
         let per = carve_persistent::<T>(&mut c, &self.sizes)?;
-        pack(&self.cfg, &self.plan, st, per.weights, per.biases)?;
+        self.weights_id = pack(&self.cfg, &self.plan, st, per.weights, per.biases)?;
         per.sensors.fill(0);
         Ok(())
     }
@@ -132,6 +135,13 @@ impl<'a> Detector<'a> {
     /// The validated config of the model.
     pub fn config(&self) -> &Config {
         &self.cfg
+    }
+
+    /// A 64-bit hash of the packed weights (BatchNorm folded): equal for detectors and
+    /// backends built from one file, different for another file's weights (another seed, a
+    /// retraining) even when the configs are equal. See [`Backbone::weights_id`].
+    pub fn weights_id(&self) -> u64 {
+        self.weights_id
     }
 
     /// The network's plan (layers and CNN ops) this detector runs.
@@ -260,7 +270,9 @@ impl<'a> Detector<'a> {
     /// Runs the network on the frame at `timestamp_us` seen from `ego_to_world` (the
     /// reference pose) and writes the boxes, best first, to `out`; returns how many. `out`
     /// must hold `max_detections` boxes (else `OutputTooSmall`, nothing done). A pose that is
-    /// NaN/∞ or non-unit is `InvalidInput`. A frame without points gives 0 boxes. The sweeps
+    /// NaN/∞ or non-unit is `InvalidInput`; a plugged-in backbone that holds another file's
+    /// weights ([`Backbone::weights_id`]) is `UnsupportedModel`, nothing done. A frame without
+    /// points gives 0 boxes. The sweeps
     /// stay stored (call `reset` to forget them). An error past these checks (`Internal`, or
     /// a plugged-in backbone's own) keeps the sweeps, stats and times, and leaves no
     /// `head_maps`.
@@ -270,6 +282,11 @@ impl<'a> Detector<'a> {
         }
         if !ego_to_world.is_valid() {
             return Err(Error::InvalidInput { fault: InputFault::EgoPose });
+        }
+        if let Some(id) = self.backbone.as_deref().and_then(|b| b.weights_id()) {
+            if id != self.weights_id {
+                return Err(Error::unsupported("the backbone holds another model file's weights"));
+            }
         }
         match self.precision {
             Precision::F32 => self.run::<f32>(timestamp_us, ego_to_world, out),

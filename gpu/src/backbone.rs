@@ -64,6 +64,8 @@ pub struct WgpuBackbone {
     readback: wgpu::Buffer,
     staging: Vec<f32>,
     errors: Arc<Mutex<Vec<String>>>,
+    /// The model's `Detector::weights_id` (from the same packing).
+    weights_id: u64,
     queries: Option<Queries>,
     profiling: bool,
     times: GpuTimes,
@@ -125,10 +127,10 @@ impl WgpuBackbone {
         // Weights: f16 words when the shaders read f16, else f32 (f16 widened exactly).
         let precision = if gpu.f16 { GpuPrecision::F16 } else { GpuPrecision::F32 };
         let storage = wgpu::BufferUsages::STORAGE;
-        let weights = if f16_model {
+        let (weights, weights_id) = if f16_model {
             let mut w = vec![f16::ZERO; sizes.weights.max(1)];
-            file.pack(&mut w, &mut biases)?;
-            if gpu.f16 {
+            let id = file.pack(&mut w, &mut biases)?;
+            let buf = if gpu.f16 {
                 let mut bits: Vec<u16> = w.iter().map(|v| v.to_bits()).collect();
                 if bits.len() % 2 == 1 {
                     bits.push(0);
@@ -137,11 +139,12 @@ impl WgpuBackbone {
             } else {
                 let wide: Vec<f32> = w.iter().map(|v| v.to_f32()).collect();
                 init_buffer(&gpu, "weights", f32_bytes(&wide), storage)
-            }
+            };
+            (buf, id)
         } else {
             let mut w = vec![0f32; sizes.weights.max(1)];
-            file.pack(&mut w, &mut biases)?;
-            init_buffer(&gpu, "weights", f32_bytes(&w), storage)
+            let id = file.pack(&mut w, &mut biases)?;
+            (init_buffer(&gpu, "weights", f32_bytes(&w), storage), id)
         };
         let biases = init_buffer(&gpu, "biases", f32_bytes(&biases), storage);
 
@@ -252,6 +255,7 @@ impl WgpuBackbone {
             readback,
             staging,
             errors,
+            weights_id,
             queries,
             profiling: false,
             times: GpuTimes { ops_ns: vec![None; n_ops], ..GpuTimes::default() },
@@ -427,6 +431,11 @@ impl Backbone for WgpuBackbone {
             });
         }
         self.run(grids, cls, reg).map_err(Into::into)
+    }
+
+    /// The packed weights' id: the detector refuses this backend for another file's model.
+    fn weights_id(&self) -> Option<u64> {
+        Some(self.weights_id)
     }
 }
 

@@ -55,7 +55,9 @@ impl<'m> ModelFile<'m> {
 
     /// Folds BatchNorm and packs every layer, in execution order, into `w` (weights, type `T`)
     /// and `b` (biases and kernel points), each at least [`ModelFile::weight_sizes`] long.
-    pub fn pack<T: Elem>(&self, w: &mut [T], b: &mut [f32]) -> Result<(), Error> {
+    /// Returns the weights id ([`crate::Detector::weights_id`]: the same for this file in the
+    /// detector and in a backend packing its own copy).
+    pub fn pack<T: Elem>(&self, w: &mut [T], b: &mut [f32]) -> Result<u64, Error> {
         pack(&self.cfg, &Plan::new(&self.cfg)?, &self.st, w, b)
     }
 }

@@ -153,11 +153,31 @@ fn tensor_of<'m>(st: &SafeTensors<'m>, cur: &mut Cursor, layer: &Layer, suffix: 
     st.tensor_near(n.as_str(), cur)
 }
 
+/// FNV-1a's 64-bit offset basis and prime: the weights id's hash.
+const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
+const FNV_PRIME: u64 = 0x0000_0100_0000_01b3;
+
+/// One step of the weights id: a packed value's f32 bits, FNV-1a style (one word a step).
+fn mix(h: u64, v: f32) -> u64 {
+    (h ^ u64::from(v.to_bits())).wrapping_mul(FNV_PRIME)
+}
+
 /// Folds BatchNorm and writes every layer's weights into `w` and biases / kernel points into
 /// `b`, at the plan's offsets. Expects `check` to have passed (which folds the same way, so
 /// no folded value is non-finite here); still never panics. `w` or `b` shorter than the
 /// plan's stores is `Internal` (the arena is carved from the same plan).
-pub fn pack<T: Elem>(cfg: &Config, plan: &Plan, st: &SafeTensors<'_>, w: &mut [T], b: &mut [f32]) -> Result<(), Error> {
+///
+/// Returns the weights id: a hash of every packed value (widened to f32) in packing order.
+/// It is the same wherever one file is packed (the detector, a backend holding its own
+/// copy), so [`crate::Backbone::weights_id`] can tell another file's weights from this one's.
+pub fn pack<T: Elem>(
+    cfg: &Config,
+    plan: &Plan,
+    st: &SafeTensors<'_>,
+    w: &mut [T],
+    b: &mut [f32],
+) -> Result<u64, Error> {
+    let (mut hw, mut hb) = (FNV_OFFSET, FNV_OFFSET);
     let mut cur = Cursor::default();
     for layer in plan.layers() {
         let (wo, bo) = (layer.w_off, layer.b_off);
@@ -171,18 +191,20 @@ pub fn pack<T: Elem>(cfg: &Config, plan: &Plan, st: &SafeTensors<'_>, w: &mut [T
             st,
             &mut cur,
             &mut |i, v| {
+                hw = mix(hw, v.to_f32());
                 if let Some(d) = wdst.get_mut(i) {
                     *d = v;
                 }
             },
             &mut |i, v| {
+                hb = mix(hb, v);
                 if let Some(d) = bdst.get_mut(i) {
                     *d = v;
                 }
             },
         )?;
     }
-    Ok(())
+    Ok(hw ^ hb.rotate_left(32))
 }
 
 /// `layer`'s packed values, BatchNorm folded in: `w(i, v)` for packed weight `i` (rounded to
