@@ -99,7 +99,8 @@ enum kpbev_status {
     KPBEV_ARENA_TOO_SMALL = 4,
     /**
      * A request exceeds a capacity (at init: a zero or too large capacity; in
-     * `kpbev_push_sweep`: too many points). The call changed nothing.
+     * `kpbev_push_sweep`: too many points; in `kpbev_worst_case_sweep`: a sweep index past
+     * `sweeps_per_sensor`). The call changed nothing.
      */
     KPBEV_CAPACITY_EXCEEDED = 5,
     /**
@@ -117,8 +118,9 @@ enum kpbev_status {
      */
     KPBEV_OUT_OF_ORDER = 8,
     /**
-     * The output array of `kpbev_detect` holds fewer than `max_detections` boxes. Nothing
-     * was computed; the sweeps are kept.
+     * The output array of `kpbev_detect` holds fewer than `max_detections` boxes (of
+     * `kpbev_worst_case_sweep`: fewer than `max_points_per_sweep` points). Nothing was
+     * computed; the sweeps are kept.
      */
     KPBEV_OUTPUT_TOO_SMALL = 9,
     /**

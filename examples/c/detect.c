@@ -2,7 +2,7 @@
  * detect.c (C99): loads a model file, runs it over real Astyx HiRes2019 frames and prints
  * the boxes.
  *
- *   detect MODEL.safetensors ASTYX_RADAR_DIR [FIRST [COUNT]]
+ *   detect MODEL.safetensors ASTYX_RADAR_DIR [FIRST [COUNT [cpu|wgpu]]]
  *
  * ASTYX_RADAR_DIR is .../astyx-hires2019/radar_6455. When it is absent the program prints why
  * and exits 0 (nothing to run on). Exit status 1 on any error.

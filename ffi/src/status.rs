@@ -26,7 +26,8 @@ pub enum kpbev_status {
     /// The arena is shorter than `kpbev_arena_size` says. Nothing was created.
     KPBEV_ARENA_TOO_SMALL = 4,
     /// A request exceeds a capacity (at init: a zero or too large capacity; in
-    /// `kpbev_push_sweep`: too many points). The call changed nothing.
+    /// `kpbev_push_sweep`: too many points; in `kpbev_worst_case_sweep`: a sweep index past
+    /// `sweeps_per_sensor`). The call changed nothing.
     KPBEV_CAPACITY_EXCEEDED = 5,
     /// A pose is NaN, infinite or not a unit quaternion; or a handle is not a live detector
     /// (never initialised, failed or released), a class id is out of range, or an array
@@ -36,8 +37,9 @@ pub enum kpbev_status {
     KPBEV_UNKNOWN_SENSOR = 7,
     /// The sweep is older than that sensor's newest one. Nothing changed.
     KPBEV_OUT_OF_ORDER = 8,
-    /// The output array of `kpbev_detect` holds fewer than `max_detections` boxes. Nothing
-    /// was computed; the sweeps are kept.
+    /// The output array of `kpbev_detect` holds fewer than `max_detections` boxes (of
+    /// `kpbev_worst_case_sweep`: fewer than `max_points_per_sweep` points). Nothing was
+    /// computed; the sweeps are kept.
     KPBEV_OUTPUT_TOO_SMALL = 9,
     /// The requested backend (a GPU) is not available in this build or on this machine.
     KPBEV_BACKEND_UNAVAILABLE = 10,

@@ -8,8 +8,8 @@ use kpbev::astyx;
 
 use super::{parse_range, read, write, Ctx, Msg};
 
-/// Per-stage latency (p50 / p99 / max) of a model over a sequence of Astyx frames, and its
-/// arena bytes.
+/// Per-stage latency (p50 / p99 / max, nearest rank) of a model over a sequence of Astyx frames
+/// or nuScenes radar files, and its arena bytes.
 #[derive(clap::Args)]
 #[command(
     after_help = "Example:\n  kpbev bench --model models/astyx-kpbev-ms.safetensors --frames 320..400 --threads 2"
@@ -17,6 +17,8 @@ use super::{parse_range, read, write, Ctx, Msg};
 pub struct Args {
     #[arg(long)]
     model: PathBuf,
+    /// Astyx HiRes2019 root (default: $KPBEV_DATASETS/astyx-hires2019, else
+    /// ../shared/datasets/astyx-hires2019).
     #[arg(long)]
     astyx: Option<PathBuf>,
     /// Frame range `A..B`, run in order (repeated with --repeat).

@@ -68,7 +68,8 @@ struct InfoArgs {
     sweeps: u32,
     #[arg(long, default_value_t = 200)]
     points: u32,
-    /// Also print the network's plan: every CNN op, and each activation slot's size.
+    /// Also print the network's plan: every CNN op, each activation slot's size, and every
+    /// buffer of the frame pool with its lifetime.
     #[arg(long)]
     slots: bool,
 }

@@ -132,11 +132,13 @@ def tables(root, name):
 
 def test_gt_boxes_match_the_rust_reader_and_the_tables(kpbev_release, sim_root, sim_nusc, tmp_path):
     """The loader's boxes, written back to the world frame as results, are exactly the Rust
-    reader's ground truth for `kpbev eval --dataroot` (per class: as many, AP 1 at every
-    distance); and in the ego frame they equal the sample_annotation records moved by the
-    LIDAR_TOP keyframe's ego pose, computed here from the JSON tables with plain matrices."""
+    reader's ground truth for `kpbev eval --dataroot` on the mini_val set (per class: as many,
+    AP 1 at every distance); and in the ego frame they equal the sample_annotation records
+    moved by the LIDAR_TOP keyframe's ego pose, computed here from the JSON tables with plain
+    matrices. (The evaluation set is all of mini_val: like the devkit, `kpbev eval` refuses
+    predictions that leave a sample of the set out.)"""
     cfg = preset("pointpillars-ss", "nuscenes")
-    tokens = [t for sc in ("scene-0061", "scene-0103") for t in nd.scene_samples(sim_nusc, sc)[::4]]
+    tokens = nd.scene_samples(sim_nusc, "scene-0103")
     results, n = {}, 0
     kfs = [nd.keyframe(sim_nusc, t, cfg.classes) for t in tokens]
     for kf in kfs:
@@ -157,7 +159,8 @@ def test_gt_boxes_match_the_rust_reader_and_the_tables(kpbev_release, sim_root, 
     pred.write_text(json.dumps({"meta": {"use_radar": True}, "results": results}))
     report = tmp_path / "report.json"
     subprocess.run([str(kpbev_release), "eval", "--dataroot", str(sim_root), "--version", "v1.0-mini",
-                    "--pred", str(pred), "--no-filter", "--out", str(report)], check=True, capture_output=True)
+                    "--eval-set", "mini_val", "--pred", str(pred), "--no-filter", "--out", str(report)],
+                   check=True, capture_output=True)
     rep = json.loads(report.read_text())["classes"]
     seen = set()
     for name in NUSCENES_CLASSES:
