@@ -252,6 +252,23 @@ fn sim_reader_matches_devkit() {
     assert!(n_points > 1000 && n_boxes > 100);
 }
 
+/// The devkit's `DetectionEval` (detection_cvpr_2019, mini_val) of the results file `results`
+/// on the dataset at `root` (`tests/devkit/sim_eval.py`): its metrics JSON.
+fn devkit_mini_val_eval(py: &std::path::Path, root: &std::path::Path, results: &std::path::Path) -> Value {
+    let metrics = root.join("metrics.json");
+    let eval_dir = root.join("eval");
+    let args = [
+        root.as_os_str(),
+        "v1.0-mini".as_ref(),
+        "mini_val".as_ref(),
+        results.as_os_str(),
+        eval_dir.as_os_str(),
+        metrics.as_os_str(),
+    ];
+    run_devkit(py, "sim_eval.py", &args);
+    serde_json::from_str(&std::fs::read_to_string(&metrics).expect("metrics")).expect("json")
+}
+
 #[test]
 fn devkit_detection_eval_on_sim() {
     let Some(py) = devkit_python() else { return };
@@ -286,18 +303,7 @@ fn devkit_detection_eval_on_sim() {
         json!({"use_camera": false, "use_lidar": false, "use_radar": true, "use_map": false, "use_external": false});
     let res_path = dir.0.join("results.json");
     std::fs::write(&res_path, json!({"meta": meta, "results": results}).to_string()).expect("write");
-    let metrics = dir.0.join("metrics.json");
-    let eval_dir = dir.0.join("eval");
-    let args = [
-        dir.0.as_os_str(),
-        "v1.0-mini".as_ref(),
-        "mini_val".as_ref(),
-        res_path.as_os_str(),
-        eval_dir.as_os_str(),
-        metrics.as_os_str(),
-    ];
-    run_devkit(&py, "sim_eval.py", &args);
-    let m: Value = serde_json::from_str(&std::fs::read_to_string(&metrics).expect("metrics")).expect("json");
+    let m = devkit_mini_val_eval(&py, &dir.0, &res_path);
     eprintln!("DetectionEval on the sim (mini_val): n_gt {} label_aps {}", m["n_gt"], m["label_aps"]);
     for (name, n) in &counts {
         assert_eq!(m["n_gt"][name].as_u64(), Some(*n as u64), "{name}: GT after filter_eval_boxes");
@@ -348,18 +354,7 @@ fn dataroot_eval_equals_devkit_detection_eval() {
     let ours = kpbev::nuscenes_run::evaluate(&nusc, &pred, Some("mini_val"), false).expect("evaluate");
     let res_path = dir.0.join("results.json");
     pred.save(&res_path).expect("save");
-    let metrics = dir.0.join("metrics.json");
-    let eval_dir = dir.0.join("eval");
-    let args = [
-        dir.0.as_os_str(),
-        "v1.0-mini".as_ref(),
-        "mini_val".as_ref(),
-        res_path.as_os_str(),
-        eval_dir.as_os_str(),
-        metrics.as_os_str(),
-    ];
-    run_devkit(&py, "sim_eval.py", &args);
-    let m: Value = serde_json::from_str(&std::fs::read_to_string(&metrics).expect("metrics")).expect("json");
+    let m = devkit_mini_val_eval(&py, &dir.0, &res_path);
     eprintln!("kpbev vs DetectionEval on the sim: car AP {:?} vs {}", ours.classes["car"].ap, m["label_aps"]["car"]);
     let mut checked = 0;
     for name in kpbev::eval::DETECTION_NAMES {
