@@ -173,8 +173,9 @@ pub fn bench(model: &[u8], input: &Input, o: Options) -> Result<String, String> 
             let mut timed = Timed { g: &mut g, log: Vec::new() };
             let mut det = setup.detector(&mut arena)?;
             det.set_backbone(&mut timed);
-            run_frames(&mut det, pts, repeat, caps.max_detections)?;
-            let log = timed.log;
+            let n = run_frames(&mut det, pts, repeat, caps.max_detections)?.len();
+            // The timed frames' samples only (the warm-up frames were logged first).
+            let log = timed.log.split_off(timed.log.len().saturating_sub(n));
             Ok(format!(
                 "{head}{}{}",
                 stage_table(&times, need, &format!("CPU stages: {threads}; CNN on the GPU")),

@@ -132,17 +132,25 @@ pub fn add_center_dist(nusc: &NuScenes, pred: &mut Submission) -> Result<(), Str
 
 /// The sample tokens of an evaluation set: every sample of the dataset (`None`), or those of
 /// the scenes of a v1.0-mini split (`mini_train`, `mini_val`: the devkit's
-/// `create_splits_scenes`; the full dataset's splits are not tabled here).
+/// `create_splits_scenes`, which the devkit allows only on a `*mini` version). The full
+/// dataset's splits (train, val, test: 850 scene names) are not tabled here, so a v1.0-trainval
+/// evaluation takes every sample of the version's tables. A set without samples is an error.
 pub fn eval_set_tokens(nusc: &NuScenes, eval_set: Option<&str>) -> Result<Vec<String>, String> {
     let Some(set) = eval_set else { return Ok(nusc.sample_tokens()) };
     if !matches!(set, "mini_train" | "mini_val") {
         return Err(format!("eval set {set:?}: the known sets are mini_train and mini_val"));
+    }
+    if !nusc.version.ends_with("mini") {
+        return Err(format!("eval set {set}: only on a v1.0-mini dataset (this is {})", nusc.version));
     }
     let mut out = Vec::new();
     for token in nusc.sample_tokens() {
         if mini_split(nusc.scene_name(&token)?) == Some(set) {
             out.push(token);
         }
+    }
+    if out.is_empty() {
+        return Err(format!("eval set {set}: none of its scenes is in the dataset"));
     }
     Ok(out)
 }

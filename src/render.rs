@@ -11,7 +11,7 @@ use kpbev_core::internal::grid::anchors::{anchor_of, cell_of};
 use kpbev_core::internal::model::config::Grid;
 use kpbev_core::{Detection, RadarPoint};
 
-use crate::canvas::{text_height, text_width, Canvas, Rgb};
+use crate::canvas::{text_height, text_width, Canvas, Rgb, MAX_PIXELS};
 
 const BG: Rgb = [255, 255, 255];
 const INK: Rgb = [0, 0, 0];
@@ -98,13 +98,19 @@ const LEGEND_W: i64 = 250;
 
 /// The full picture's layout: title on top, x axis on the left, y axis below, legend right.
 pub fn layout(grid: &Grid, scale: f32) -> Layout {
-    let pw = ((grid.y_max - grid.y_min) * scale).round() as i64;
-    let ph = ((grid.x_max - grid.x_min) * scale).round() as i64;
+    let (pw, ph) = plot_size(grid, scale);
     let plot = Rect { x: LEFT, y: TOP, w: pw, h: ph };
     let legend = Rect { x: LEFT + pw + 20, y: TOP, w: LEGEND_W, h: LEGEND_H };
     let width = (legend.x + legend.w + 10) as usize;
     let height = (TOP + ph.max(legend.h) + BOTTOM) as usize;
     Layout { width, height, plot, legend }
+}
+
+/// The plot's width and height (px) of a grid at `scale`, each at most [`MAX_PIXELS`] (a side
+/// past it is refused by `Canvas::try_new` anyway; the cap keeps the layout's sums in range).
+fn plot_size(grid: &Grid, scale: f32) -> (i64, i64) {
+    let side = |m: f32| (m * scale).round().clamp(0.0, MAX_PIXELS as f32) as i64;
+    (side(grid.y_max - grid.y_min), side(grid.x_max - grid.x_min))
 }
 
 /// Maps metres to pixels: x up the image (forward), y to the left.
@@ -406,10 +412,7 @@ pub fn render(scene: &Scene<'_>) -> Result<Canvas, String> {
 /// A small picture of one frame: its id and counts, the plot with the sensor and a scale bar
 /// (an error as [`render`]'s).
 pub fn render_thumb(scene: &Scene<'_>) -> Result<Canvas, String> {
-    let (pw, ph) = (
-        ((scene.grid.y_max - scene.grid.y_min) * scene.scale).round() as i64,
-        ((scene.grid.x_max - scene.grid.x_min) * scene.scale).round() as i64,
-    );
+    let (pw, ph) = plot_size(&scene.grid, scene.scale);
     let mut cv = Canvas::try_new((pw + 12) as usize, (ph + 34) as usize)?;
     let view = View { grid: scene.grid, s: scene.scale, ox: 6.0, oy: 26.0 };
     draw_plot(&mut cv, &view, scene, true);
@@ -542,8 +545,12 @@ mod tests {
         let mut big = scene(&[], &[], &[], false);
         big.grid = Grid { x_min: 0.0, x_max: 81_920.0, y_min: -40_960.0, y_max: 40_960.0, cell: 10.0 };
         big.scale = 4.0;
-        for e in [render(&big).err(), render_thumb(&big).err(), contact_sheet(&[big], 1, "s").err()] {
-            assert!(e.is_some_and(|e| e.contains("MAX_PIXELS")));
+        let mut huge = scene(&[], &[], &[], false);
+        huge.grid = Grid { x_min: -3e38, x_max: 3e38, y_min: -3e38, y_max: 3e38, cell: 1e35 };
+        for s in [big, huge] {
+            for e in [render(&s).err(), render_thumb(&s).err(), contact_sheet(&[s], 1, "s").err()] {
+                assert!(e.is_some_and(|e| e.contains("MAX_PIXELS")));
+            }
         }
     }
 

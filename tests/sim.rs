@@ -315,13 +315,53 @@ fn devkit_detection_eval_on_sim() {
     assert!(counts.get("car").is_some_and(|&n| n > 20));
 }
 
+/// Adds to the dataset's tables a `static_object.bicycle_rack` annotation (6 × 2 m, heading
+/// along world x) centred at `at` in sample `token`, a bicycle inside it and one 5 m beside it
+/// (both with points): the devkit's bike-rack filter drops the first.
+fn add_bike_rack(root: &std::path::Path, token: &str, at: [f64; 3]) {
+    let table = |name: &str| root.join("v1.0-mini").join(format!("{name}.json"));
+    let load = |name: &str| -> Vec<Value> {
+        serde_json::from_str(&std::fs::read_to_string(table(name)).expect("table")).expect("json")
+    };
+    let save = |name: &str, v: &Vec<Value>| std::fs::write(table(name), serde_json::to_string(v).unwrap()).unwrap();
+    let (mut cats, mut insts, mut anns) = (load("category"), load("instance"), load("sample_annotation"));
+    let mut ann0 = anns[0].clone();
+    ann0["sample_token"] = json!(token);
+    (ann0["prev"], ann0["next"], ann0["attribute_tokens"]) = (json!(""), json!(""), json!([]));
+    let objects = [
+        ("rack", "static_object.bicycle_rack", [0.0, 0.0, 0.75], [2.0, 6.0, 1.5]),
+        ("bike-in", "vehicle.bicycle", [-1.5, 0.3, 0.5], [0.6, 1.7, 1.2]),
+        ("bike-out", "vehicle.bicycle", [0.0, 5.0, 0.5], [0.6, 1.7, 1.2]),
+    ];
+    for (name, category, d, size) in objects {
+        let cat = format!("cat-{category}");
+        if !cats.iter().any(|c| c["token"] == json!(cat)) {
+            cats.push(json!({"token": cat, "name": category, "description": ""}));
+        }
+        let (inst, ann) = (format!("inst-{name}"), format!("ann-{name}"));
+        insts.push(json!({"token": inst, "category_token": cat, "nbr_annotations": 1,
+                          "first_annotation_token": ann, "last_annotation_token": ann}));
+        let mut a = ann0.clone();
+        (a["token"], a["instance_token"]) = (json!(ann), json!(inst));
+        a["translation"] = json!([at[0] + d[0], at[1] + d[1], d[2]]);
+        (a["size"], a["rotation"]) = (json!(size), json!([1.0, 0.0, 0.0, 0.0]));
+        (a["num_lidar_pts"], a["num_radar_pts"]) = (json!(5), json!(1));
+        anns.push(a);
+    }
+    save("category", &cats);
+    save("instance", &insts);
+    save("sample_annotation", &anns);
+}
+
 /// `kpbev eval --dataroot`'s evaluation (`nuscenes_run::evaluate`) equals the devkit's
 /// `DetectionEval` (1e-6, SPEC 9) on predictions the devkit's filters act on: the ground truth
 /// of mini_val moved by up to 0.6 m (so the thresholds differ), boxes beyond their class range
-/// and empty ones included, and a high-scored false car 55 m from the ego in every sample, which
-/// the devkit's `add_center_dist` and range filter remove (the files carry no
-/// `ego_translation`). A prediction file that leaves a sample out is refused, as the devkit's
-/// assertion refuses it.
+/// and empty ones included; a high-scored false car 55 m from the ego in every sample, which
+/// the devkit's `add_center_dist` and range filter remove (its file value of `ego_translation`,
+/// 0, is replaced); and a bicycle rack with a labelled bicycle inside it (not predicted) and a
+/// false bicycle inside it (predicted first), both dropped by the rack filter, beside a
+/// predicted bicycle outside. A prediction file that leaves a sample out is refused, as the
+/// devkit's assertion refuses it.
 #[test]
 fn dataroot_eval_equals_devkit_detection_eval() {
     use kpbev::eval::{DetectionBox, Submission};
@@ -331,6 +371,11 @@ fn dataroot_eval_equals_devkit_detection_eval() {
     let nusc = NuScenes::open(&dir.0, "v1.0-mini").expect("open");
     let tokens = kpbev::nuscenes_run::eval_set_tokens(&nusc, Some("mini_val")).expect("mini_val");
     assert!(!tokens.is_empty(), "scene-0103 (mini_val) is simulated");
+    let rack_sample = tokens[tokens.len() / 2].clone();
+    let e = nusc.reference(&rack_sample).expect("reference").1.translation;
+    let rack = [e[0] + 12.0, e[1] + 8.0, 0.0];
+    add_bike_rack(&dir.0, &rack_sample, rack);
+    let nusc = NuScenes::open(&dir.0, "v1.0-mini").expect("open");
     let mut pred = Submission::default();
     let (mut k, mut far) = (0usize, 0usize);
     for tok in &tokens {
@@ -347,7 +392,13 @@ fn dataroot_eval_equals_devkit_detection_eval() {
             boxes.push(p);
         }
         let e = pose.translation;
-        boxes.push(DetectionBox::new(tok, [e[0] + 55.0, e[1], e[2] + 0.8], "car", 0.99));
+        let mut far_car = DetectionBox::new(tok, [e[0] + 55.0, e[1], e[2] + 0.8], "car", 0.99);
+        far_car.ego_translation = Some([0.0; 3]);
+        boxes.push(far_car);
+        if *tok == rack_sample {
+            boxes.retain(|b| b.detection_name != "bicycle" || b.translation[1] > rack[1] + 2.0);
+            boxes.push(DetectionBox::new(tok, [rack[0] + 2.0, rack[1], 0.5], "bicycle", 0.95));
+        }
         pred.add_boxes(tok, boxes);
     }
     assert!(far > 0, "some predictions lie beyond the car range");
@@ -366,12 +417,20 @@ fn dataroot_eval_equals_devkit_detection_eval() {
         }
     }
     assert!(checked >= 4, "APs above 0 compared: {checked}");
+    assert!((ours.ap("bicycle", 0.5) - 1.0).abs() < 1e-9, "the rack's bicycles left out");
     assert!((ours.mean_ap - m["mean_ap"].as_f64().expect("mean_ap")).abs() < 1e-6);
     // One sample of the set left out: refused, naming it.
     let mut short = pred.clone();
     let gone = short.results.remove(0).0;
     let e = kpbev::nuscenes_run::evaluate(&nusc, &short, Some("mini_val"), false).unwrap_err();
     assert!(e.contains(&gone) && e.contains("mini_val"), "{e}");
+    // The mini splits only on a mini version (the devkit's assertion); unknown sets refused.
+    let e = kpbev::nuscenes_run::eval_set_tokens(&nusc, Some("val")).unwrap_err();
+    assert!(e.contains("mini_train and mini_val"), "{e}");
+    std::fs::rename(dir.0.join("v1.0-mini"), dir.0.join("v1.0-trainval")).expect("rename");
+    let full = NuScenes::open(&dir.0, "v1.0-trainval").expect("open");
+    let e = kpbev::nuscenes_run::eval_set_tokens(&full, Some("mini_val")).unwrap_err();
+    assert!(e.contains("v1.0-mini") && e.contains("v1.0-trainval"), "{e}");
 }
 
 /// The reader's keyframes drive the detector: every sweep of SPEC 1 lands in the frame's time

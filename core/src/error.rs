@@ -169,7 +169,8 @@ pub enum Error {
     },
     /// The file is well-formed but asks for something this build does not run
     /// (a format version, preset layout, dtype mix or size beyond the core's limits).
-    /// Nothing was created.
+    /// Nothing was created. From `detect`: the plugged-in backbone belongs to another model
+    /// (another config, or another file's weights); nothing changed.
     UnsupportedModel {
         /// What this build does not run.
         what: Name,

@@ -386,11 +386,12 @@ impl WgpuBackbone {
         {
             let view = maps.slice.get_mapped_range().map_err(dev("mapping the head maps"))?;
             let vals: &[f32] = bytemuck::try_cast_slice(&view).map_err(dev("head map bytes"))?;
-            let (c, r) = vals.split_at(cls_len.min(vals.len()));
-            cls.copy_from_slice(c.get(..cls_len).unwrap_or(&[]));
-            if let Some(r) = r.get(..reg_len) {
-                reg.copy_from_slice(r);
-            }
+            // The readback buffer is made for the plan's two maps, so both are there.
+            let (Some(c), Some(r)) = (vals.get(..cls_len), vals.get(cls_len..cls_len + reg_len)) else {
+                return Err(GpuError::Internal("the readback is shorter than the plan's head maps"));
+            };
+            cls.copy_from_slice(c);
+            reg.copy_from_slice(r);
         }
         drop(maps);
         let t3 = Instant::now();

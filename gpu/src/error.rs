@@ -15,9 +15,9 @@ pub enum GpuError {
     /// The adapter refused the device, a buffer is beyond its limits, a shader failed to
     /// build, the device was lost or a readback failed.
     Device(String),
-    /// `run` was called against its contract: head-map slices shorter than the plan's, or a
-    /// grid of another length than its plan slot. The detector never does this, so through
-    /// it this is a bug of kpbev.
+    /// `run` was called against its contract (head-map slices shorter than the plan's, a grid
+    /// shorter than its plan slot), or the backend's own buffers disagree with its plan. The
+    /// detector never does the former, so through it this is a bug of kpbev.
     Internal(&'static str),
 }
 

@@ -21,13 +21,14 @@ pub struct Args {
     /// the frames the predictions name.
     #[arg(long)]
     astyx: Option<PathBuf>,
-    /// nuScenes dataset root: ground truth of the samples the predictions name.
+    /// nuScenes dataset root: the devkit's DetectionEval over --eval-set (the predictions must
+    /// name exactly its samples).
     #[arg(long, requires = "version", conflicts_with_all = ["gt", "astyx"])]
     dataroot: Option<PathBuf>,
     #[arg(long, requires = "dataroot", conflicts_with_all = ["gt", "astyx"])]
     version: Option<String>,
-    /// With --dataroot: the devkit's evaluation set (mini_train, mini_val); the predictions
-    /// must name exactly its samples [default: every sample of the dataset].
+    /// With --dataroot: the devkit's evaluation set (mini_train, mini_val, on a v1.0-mini
+    /// dataset) [default: every sample of the dataset].
     #[arg(long, requires = "dataroot")]
     eval_set: Option<String>,
     /// Predictions (results layout).

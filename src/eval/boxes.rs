@@ -5,7 +5,7 @@
 //! frame), `size` [w, l, h] (m), `rotation` [w, x, y, z] (unit quaternion), `velocity`
 //! [vx, vy] (m/s; `null` entries, the devkit's NaN, read as NaN), `detection_name`,
 //! `detection_score` (absent = -1, as for the devkit's GT boxes) and `attribute_name` (''
-//! allowed; absent = ''). Ground-truth files may add `ego_translation` [3] (box centre minus
+//! allowed; absent = ''). Boxes may add `ego_translation` [3] (box centre minus
 //! the ego position; absent = [0, 0, 0], as in `DetectionBox.deserialize`), `num_pts` (lidar +
 //! radar points in the box; absent = -1, which no filter drops), and `num_lidar_pts` /
 //! `num_radar_pts` (for the radar-only variant). `meta` may be absent on input; on output it is
@@ -72,7 +72,8 @@ pub struct DetectionBox {
     pub detection_score: f64,
     #[serde(default)]
     pub attribute_name: String,
-    /// Box centre minus ego position (GT files; the range filter uses its xy norm).
+    /// Box centre minus ego position (GT files, and predictions `results::to_box` writes; the
+    /// range filter uses its xy norm).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ego_translation: Option<[f64; 3]>,
     /// Lidar + radar points in the box (GT files); `None` reads as the devkit's -1.

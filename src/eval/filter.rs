@@ -99,8 +99,9 @@ impl Filter {
         self.class_range.as_ref()?.iter().find(|(n, _)| n == name).map(|&(_, r)| r)
     }
 
-    /// Whether a box survives the filter.
-    pub fn keeps(&self, b: &DetectionBox) -> bool {
+    /// Whether a box filed under sample `token` survives the filter (the racks are those of
+    /// `token`, the results key, as in the devkit, whatever the box's own `sample_token`).
+    pub fn keeps(&self, token: &str, b: &DetectionBox) -> bool {
         if let Some(range) = self.range_of(&b.detection_name) {
             // Kept only when `ego_dist < range` holds, so a NaN distance is dropped, as in Python.
             let inside = b.ego_dist() < range;
@@ -117,7 +118,7 @@ impl Filter {
                 return false;
             }
         }
-        if in_a_rack(&self.bike_racks, &b.sample_token, &b.detection_name, b.translation) {
+        if in_a_rack(&self.bike_racks, token, &b.detection_name, b.translation) {
             return false;
         }
         self.extent.is_none_or(|e| in_extent(e, b.translation))
@@ -130,7 +131,7 @@ impl Filter {
             results: s
                 .results
                 .iter()
-                .map(|(t, boxes)| (t.clone(), boxes.iter().filter(|b| self.keeps(b)).cloned().collect()))
+                .map(|(t, boxes)| (t.clone(), boxes.iter().filter(|b| self.keeps(t, b)).cloned().collect()))
                 .collect(),
         }
     }
@@ -162,34 +163,34 @@ mod tests {
     #[test]
     fn range_is_strict_on_the_xy_norm() {
         let f = Filter::cvpr_2019(PointCount::NumPts);
-        assert!(f.keeps(&gt("car", [49.999999, 0.0, 0.0], Some(5), None)));
-        assert!(!f.keeps(&gt("car", [50.0, 0.0, 0.0], Some(5), None)));
-        assert!(!f.keeps(&gt("car", [30.0, 40.0, 0.0], Some(5), None)), "3-4-5: exactly 50");
-        assert!(!f.keeps(&gt("car", [50.000001, 0.0, 0.0], Some(5), None)));
+        assert!(f.keeps("s", &gt("car", [49.999999, 0.0, 0.0], Some(5), None)));
+        assert!(!f.keeps("s", &gt("car", [50.0, 0.0, 0.0], Some(5), None)));
+        assert!(!f.keeps("s", &gt("car", [30.0, 40.0, 0.0], Some(5), None)), "3-4-5: exactly 50");
+        assert!(!f.keeps("s", &gt("car", [50.000001, 0.0, 0.0], Some(5), None)));
         // z does not count.
-        assert!(f.keeps(&gt("car", [0.0, 49.0, 100.0], Some(5), None)));
-        assert!(!f.keeps(&gt("pedestrian", [0.0, 40.0, 0.0], Some(5), None)));
-        assert!(f.keeps(&gt("pedestrian", [0.0, 39.5, 0.0], Some(5), None)));
-        assert!(!f.keeps(&gt("barrier", [-30.0, 0.0, 0.0], Some(5), None)));
+        assert!(f.keeps("s", &gt("car", [0.0, 49.0, 100.0], Some(5), None)));
+        assert!(!f.keeps("s", &gt("pedestrian", [0.0, 40.0, 0.0], Some(5), None)));
+        assert!(f.keeps("s", &gt("pedestrian", [0.0, 39.5, 0.0], Some(5), None)));
+        assert!(!f.keeps("s", &gt("barrier", [-30.0, 0.0, 0.0], Some(5), None)));
         // No ego_translation: distance 0.
-        assert!(f.keeps(&DetectionBox::new("s", [1e6, 0.0, 0.0], "car", 0.5)));
+        assert!(f.keeps("s", &DetectionBox::new("s", [1e6, 0.0, 0.0], "car", 0.5)));
         // Unknown class: not range-filtered.
-        assert!(f.keeps(&gt("lorry", [1e3, 0.0, 0.0], Some(5), None)));
+        assert!(f.keeps("s", &gt("lorry", [1e3, 0.0, 0.0], Some(5), None)));
     }
 
     #[test]
     fn empty_boxes_dropped_only_at_zero() {
         let f = Filter::cvpr_2019(PointCount::NumPts);
-        assert!(!f.keeps(&gt("car", [1.0, 0.0, 0.0], Some(0), Some(0))));
-        assert!(f.keeps(&gt("car", [1.0, 0.0, 0.0], Some(1), Some(0))));
-        assert!(f.keeps(&gt("car", [1.0, 0.0, 0.0], None, None)), "-1: kept");
-        assert!(f.keeps(&gt("car", [1.0, 0.0, 0.0], Some(-1), None)));
+        assert!(!f.keeps("s", &gt("car", [1.0, 0.0, 0.0], Some(0), Some(0))));
+        assert!(f.keeps("s", &gt("car", [1.0, 0.0, 0.0], Some(1), Some(0))));
+        assert!(f.keeps("s", &gt("car", [1.0, 0.0, 0.0], None, None)), "-1: kept");
+        assert!(f.keeps("s", &gt("car", [1.0, 0.0, 0.0], Some(-1), None)));
         let r = Filter::cvpr_2019(PointCount::NumRadarPts);
-        assert!(!r.keeps(&gt("car", [1.0, 0.0, 0.0], Some(7), Some(0))), "lidar only: dropped");
-        assert!(r.keeps(&gt("car", [1.0, 0.0, 0.0], Some(7), Some(2))));
-        assert!(!r.keeps(&gt("car", [1.0, 0.0, 0.0], Some(0), None)), "falls back to num_pts");
+        assert!(!r.keeps("s", &gt("car", [1.0, 0.0, 0.0], Some(7), Some(0))), "lidar only: dropped");
+        assert!(r.keeps("s", &gt("car", [1.0, 0.0, 0.0], Some(7), Some(2))));
+        assert!(!r.keeps("s", &gt("car", [1.0, 0.0, 0.0], Some(0), None)), "falls back to num_pts");
         let n = Filter::none();
-        assert!(n.keeps(&gt("car", [1e3, 0.0, 0.0], Some(0), Some(0))));
+        assert!(n.keeps("s", &gt("car", [1e3, 0.0, 0.0], Some(0), Some(0))));
     }
 
     #[test]
@@ -199,14 +200,18 @@ mod tests {
         let mut f = Filter::cvpr_2019(PointCount::NumPts);
         f.bike_racks.insert("s".into(), vec![rack]);
         let pred = |name: &str, x: f64| DetectionBox::new("s", [x, 0.0, 0.0], name, 0.5);
-        assert!(!f.keeps(&pred("bicycle", 5.5)), "a prediction in a rack");
-        assert!(!f.keeps(&gt("motorcycle", [5.0, 0.0, 0.0], Some(3), None)), "ground truth in a rack");
-        assert!(f.keeps(&pred("car", 5.5)) && f.keeps(&pred("bicycle", 6.5)));
+        assert!(!f.keeps("s", &pred("bicycle", 5.5)), "a prediction in a rack");
+        assert!(!f.keeps("s", &gt("motorcycle", [5.0, 0.0, 0.0], Some(3), None)), "ground truth in a rack");
+        assert!(f.keeps("s", &pred("car", 5.5)) && f.keeps("s", &pred("bicycle", 6.5)));
+        // The racks of the results key, not of the box's own sample_token (the devkit's).
+        let mut filed = pred("bicycle", 5.5);
+        filed.sample_token = "t".into();
+        assert!(!f.keeps("s", &filed) && f.keeps("t", &pred("bicycle", 5.5)));
         let g = Filter { extent: Some([0.0, 96.0, -48.0, 48.0]), ..Filter::none() };
-        assert!(g.keeps(&pred("car", 0.0)) && g.keeps(&pred("car", 95.9)));
-        assert!(!g.keeps(&pred("car", -0.1)) && !g.keeps(&pred("car", 96.0)), "predictions too");
-        assert!(!g.keeps(&DetectionBox::new("s", [10.0, 48.0, 0.0], "car", 0.5)));
-        assert!(g.keeps(&DetectionBox::new("s", [10.0, -48.0, 0.0], "car", 0.5)));
+        assert!(g.keeps("s", &pred("car", 0.0)) && g.keeps("s", &pred("car", 95.9)));
+        assert!(!g.keeps("s", &pred("car", -0.1)) && !g.keeps("s", &pred("car", 96.0)), "predictions too");
+        assert!(!g.keeps("s", &DetectionBox::new("s", [10.0, 48.0, 0.0], "car", 0.5)));
+        assert!(g.keeps("s", &DetectionBox::new("s", [10.0, -48.0, 0.0], "car", 0.5)));
     }
 
     #[test]

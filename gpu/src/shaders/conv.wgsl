@@ -3,9 +3,10 @@
 //
 // One workgroup (x: tile column, y: tile row, z: group of 8 output channels) computes an
 // 8×8 tile of output pixels for 8 output channels; each of its 64 invocations owns one pixel
-// and keeps 8 accumulators. Input channels are staged 8 at a time into workgroup memory (the input patch of the tile, and the 8×8 filters): 11.5 KiB,
-// inside the 16 KiB of `Limits::default()`. Every output is written by exactly one
-// invocation in a fixed summation order, so results are the same run to run.
+// and keeps 8 accumulators. Input channels are staged 8 at a time into workgroup memory (the
+// input patch of the tile, and the 8×8 filters): 11.3 KiB, inside the 16 KiB of
+// `Limits::default()`. Every output is written by exactly one invocation in a fixed summation
+// order, so results are the same run to run.
 //
 // WT is the weight type: f32, or f16 (with `enable f16;`), always accumulated in f32. K and
 // STRIDE are pipeline constants: one pipeline per (kernel size, stride), so the tap loops
