@@ -70,27 +70,28 @@ pub fn detect_timed(
     Ok((sub, times, need))
 }
 
-/// The ground truth of the samples `tokens` in the results layout, with `ego_translation`,
-/// `num_pts` (lidar + radar) and `num_radar_pts` for the devkit's filters.
+/// The ground truth of the samples `tokens` in the results layout, as the devkit's `load_gt`
+/// makes it: velocity (`box_velocity`'s x, y; NaN where it has none) and attribute name, with
+/// `ego_translation`, `num_pts` (lidar + radar) and `num_radar_pts` for the devkit's filters.
 pub fn ground_truth(nusc: &NuScenes, tokens: &[String]) -> Result<Submission, String> {
     let mut gt = Submission::default();
     for token in tokens {
         let (_, pose) = nusc.reference(token)?;
-        let boxes = nusc
-            .boxes(token, &pose)?
-            .into_iter()
-            .filter_map(|b| {
-                let name = b.detection_name?;
-                let mut d = DetectionBox::new(token, b.translation, name, -1.0);
-                d.size = b.size;
-                d.rotation = b.rotation;
-                d.ego_translation = Some(b.ego_translation);
-                d.num_pts = Some(b.num_lidar_pts + b.num_radar_pts);
-                d.num_lidar_pts = Some(b.num_lidar_pts);
-                d.num_radar_pts = Some(b.num_radar_pts);
-                Some(d)
-            })
-            .collect();
+        let mut boxes = Vec::new();
+        for b in nusc.boxes(token, &pose)? {
+            let Some(name) = b.detection_name else { continue };
+            let mut d = DetectionBox::new(token, b.translation, name, -1.0);
+            d.size = b.size;
+            d.rotation = b.rotation;
+            let v = nusc.box_velocity(&b.token)?;
+            d.velocity = [v[0], v[1]];
+            d.attribute_name = nusc.attribute_name(nusc.annotation(&b.token)?).to_string();
+            d.ego_translation = Some(b.ego_translation);
+            d.num_pts = Some(b.num_lidar_pts + b.num_radar_pts);
+            d.num_lidar_pts = Some(b.num_lidar_pts);
+            d.num_radar_pts = Some(b.num_radar_pts);
+            boxes.push(d);
+        }
         gt.add_boxes(token, boxes);
     }
     Ok(gt)

@@ -424,6 +424,23 @@ fn dataroot_eval_equals_devkit_detection_eval() {
     let gone = short.results.remove(0).0;
     let e = kpbev::nuscenes_run::evaluate(&nusc, &short, Some("mini_val"), false).unwrap_err();
     assert!(e.contains(&gone) && e.contains("mini_val"), "{e}");
+    // The ground truth carries load_gt's velocity and attribute.
+    let gt = kpbev::nuscenes_run::ground_truth(&nusc, &tokens).expect("gt");
+    let (mut moving, mut named) = (0, 0);
+    for (tok, boxes) in &gt.results {
+        let (_, pose) = nusc.reference(tok).expect("reference");
+        let anns: Vec<_> =
+            nusc.boxes(tok, &pose).expect("boxes").into_iter().filter(|b| b.detection_name.is_some()).collect();
+        for (g, b) in boxes.iter().zip(&anns) {
+            let v = nusc.box_velocity(&b.token).expect("velocity");
+            assert_eq!(g.velocity.map(f64::to_bits), [v[0].to_bits(), v[1].to_bits()]);
+            let a = nusc.attribute_name(nusc.annotation(&b.token).expect("annotation"));
+            assert_eq!(g.attribute_name, a);
+            moving += usize::from(v[0].hypot(v[1]) > 0.5);
+            named += usize::from(!a.is_empty());
+        }
+    }
+    assert!(moving > 10 && named > 10, "{moving} moving, {named} with an attribute");
     // The mini splits only on a mini version (the devkit's assertion); unknown sets refused.
     let e = kpbev::nuscenes_run::eval_set_tokens(&nusc, Some("val")).unwrap_err();
     assert!(e.contains("mini_train and mini_val"), "{e}");
