@@ -224,17 +224,16 @@ fn run_frames(
     let mut out = vec![Detection::default(); max_detections as usize];
     let mut times = Vec::new();
     let sweeps: Vec<Vec<_>> = frames.iter().map(|f| f.sweeps.iter().map(|s| s.radar_points()).collect()).collect();
-    let n_warm = if frames.is_empty() { 0 } else { WARM_UP_FRAMES };
-    let warm_up = frames.iter().zip(&sweeps).cycle().take(n_warm);
-    let timed = (0..repeat).flat_map(|_| frames.iter().zip(&sweeps));
-    for (k, (f, pts)) in warm_up.chain(timed).enumerate() {
+    let warm_up = frames.iter().zip(&sweeps).cycle().take(WARM_UP_FRAMES).map(|f| (false, f));
+    let timed = (0..repeat).flat_map(|_| frames.iter().zip(&sweeps)).map(|f| (true, f));
+    for (timed, (f, pts)) in warm_up.chain(timed) {
         det.reset().map_err(|e| e.to_string())?;
         for (s, p) in f.sweeps.iter().zip(pts) {
             det.push_sweep(s.sensor, s.timestamp_us, &s.sensor_to_ego(), &Pose::IDENTITY, p)
                 .map_err(|e| e.to_string())?;
         }
         det.detect(f.timestamp_us, &Pose::IDENTITY, &mut out).map_err(|e| e.to_string())?;
-        if k >= n_warm {
+        if timed {
             times.push(*det.stage_times());
         }
     }

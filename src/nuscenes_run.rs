@@ -74,11 +74,22 @@ pub fn detect_timed(
 /// makes it: velocity (`box_velocity`'s x, y; NaN where it has none) and attribute name, with
 /// `ego_translation`, `num_pts` (lidar + radar) and `num_radar_pts` for the devkit's filters.
 pub fn ground_truth(nusc: &NuScenes, tokens: &[String]) -> Result<Submission, String> {
+    ground_truth_and_racks(nusc, tokens).map(|(gt, _)| gt)
+}
+
+/// [`ground_truth`] and the samples' bicycle racks (`static_object.bicycle_rack` annotations,
+/// world frame, for the devkit's third filter step), from one pass over the annotations.
+pub fn ground_truth_and_racks(nusc: &NuScenes, tokens: &[String]) -> Result<(Submission, BikeRacks), String> {
     let mut gt = Submission::default();
+    let mut racks = BikeRacks::new();
     for token in tokens {
         let (_, pose) = nusc.reference(token)?;
         let mut boxes = Vec::new();
         for b in nusc.boxes(token, &pose)? {
+            if b.category == "static_object.bicycle_rack" {
+                let rack = RackBox { translation: b.translation, size: b.size, rotation: b.rotation };
+                racks.entry(token.clone()).or_default().push(rack);
+            }
             let Some(name) = b.detection_name else { continue };
             let mut d = DetectionBox::new(token, b.translation, name, -1.0);
             d.size = b.size;
@@ -94,26 +105,7 @@ pub fn ground_truth(nusc: &NuScenes, tokens: &[String]) -> Result<Submission, St
         }
         gt.add_boxes(token, boxes);
     }
-    Ok(gt)
-}
-
-/// The bicycle racks (`static_object.bicycle_rack` annotations, world frame) of the samples
-/// `tokens`, for the devkit's third filter step.
-pub fn bike_racks(nusc: &NuScenes, tokens: &[String]) -> Result<BikeRacks, String> {
-    let mut racks = BikeRacks::new();
-    for token in tokens {
-        let (_, pose) = nusc.reference(token)?;
-        let these: Vec<RackBox> = nusc
-            .boxes(token, &pose)?
-            .into_iter()
-            .filter(|b| b.category == "static_object.bicycle_rack")
-            .map(|b| RackBox { translation: b.translation, size: b.size, rotation: b.rotation })
-            .collect();
-        if !these.is_empty() {
-            racks.insert(token.clone(), these);
-        }
-    }
-    Ok(racks)
+    Ok((gt, racks))
 }
 
 /// The devkit's `add_center_dist` on predictions: every box's `ego_translation` becomes its
@@ -181,12 +173,12 @@ pub fn evaluate(nusc: &NuScenes, pred: &Submission, eval_set: Option<&str>, no_f
                 .unwrap_or_default()
         ));
     }
-    let gt = ground_truth(nusc, &tokens)?;
+    let (gt, racks) = ground_truth_and_racks(nusc, &tokens)?;
     let mut pred = pred.clone();
     add_center_dist(nusc, &mut pred)?;
     let mut cfg = EvalConfig::detection_cvpr_2019(no_filter);
     if !no_filter {
-        cfg.bike_racks = bike_racks(nusc, &tokens)?;
+        cfg.bike_racks = racks;
     }
     Ok(crate::eval::evaluate_with(&gt, &pred, &cfg))
 }
