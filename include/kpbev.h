@@ -105,8 +105,9 @@ enum kpbev_status {
     KPBEV_CAPACITY_EXCEEDED = 5,
     /**
      * A pose is NaN, infinite or not a unit quaternion; or a handle is not a live detector
-     * (never initialised, failed or released), a class id is out of range, or an array
-     * pointer is misaligned. The call changed nothing.
+     * (never initialised, failed, released or ended by a panic), a class id is out of range,
+     * an array pointer is misaligned, or `kpbev_init`'s model lies inside its arena. The call
+     * changed nothing.
      */
     KPBEV_INVALID_INPUT = 6,
     /**
@@ -129,7 +130,8 @@ enum kpbev_status {
     KPBEV_BACKEND_UNAVAILABLE = 10,
     /**
      * A Rust panic was caught at the API boundary (a bug: please report it). The detector
-     * passed to the call, if any, must not be used again except to re-initialise its arena.
+     * passed to the call, if any, is ended (later calls: `KPBEV_INVALID_INPUT`); re-initialise
+     * its arena for a working one.
      */
     KPBEV_PANIC = 11,
     /**
@@ -386,9 +388,12 @@ enum kpbev_status kpbev_arena_size(const uint8_t *model,
  * `kpbev_arena_size`) and writes its handle to `*out` (NULL on failure). The model bytes
  * may be freed afterwards. The arena belongs to the caller: it must outlive the detector,
  * not move, and not be touched while the detector is in use. Init zeroes the arena.
- * Initialising an arena again ends the detector that was in it, whatever the outcome: on
- * success the same pointer is the new detector; on failure the old handle gives
- * `KPBEV_INVALID_INPUT`.
+ * The model must not lie inside the arena (`KPBEV_INVALID_INPUT`, nothing touched).
+ * Otherwise initialising an arena again ends the detector that was in it, whatever the
+ * outcome: on success the same pointer is the new detector; on failure the old handle gives
+ * `KPBEV_INVALID_INPUT`. Init writes nothing outside `arena .. arena + arena_len`: an
+ * `arena_len` too short to reach the handle's magic word (its first 8 bytes at the arena's
+ * first address aligned for a handle) leaves a detector there alive (`KPBEV_ARENA_TOO_SMALL`).
  */
 enum kpbev_status kpbev_init(const uint8_t *model,
                              size_t model_len,

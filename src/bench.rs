@@ -76,6 +76,10 @@ impl Backbone for Timed<'_> {
     fn weights_id(&self) -> Option<u64> {
         self.g.weights_id()
     }
+
+    fn built_for(&self) -> Option<&Config> {
+        self.g.built_for()
+    }
 }
 
 /// How the benchmark runs.

@@ -68,6 +68,8 @@ struct Replay {
     calls: &'static AtomicU64,
     fail: &'static AtomicBool,
     weights: Option<u64>,
+    /// What `built_for` answers.
+    built_for: Option<kpbev_core::Config>,
 }
 
 /// Leaked counters for a `Replay`: its calls and its failure switch.
@@ -101,6 +103,10 @@ impl kpbev_core::Backbone for Replay {
     fn weights_id(&self) -> Option<u64> {
         self.weights
     }
+
+    fn built_for(&self) -> Option<&kpbev_core::Config> {
+        self.built_for.as_ref()
+    }
 }
 
 #[test]
@@ -121,7 +127,8 @@ fn nonfinite_head_outputs_and_a_failing_backbone() {
     let best = (0..plane).max_by(|&a, &b| cls[a].total_cmp(&cls[b])).unwrap();
     reg[2 * plane + best] = f32::NAN; // its x offset
     let (calls, fail) = replay_state();
-    let backend: &'static mut Replay = Box::leak(Box::new(Replay { cls, reg, calls, fail, weights: None }));
+    let backend: &'static mut Replay =
+        Box::leak(Box::new(Replay { cls, reg, calls, fail, weights: None, built_for: None }));
     let mut det = detector(model, &caps);
     det.set_backbone(backend);
     det.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, &frames[0]).unwrap();
@@ -158,7 +165,8 @@ fn a_plugged_in_backbone_replaces_the_cpu_one() {
     let want = bits(&out[..n]);
     let (cls, reg) = cpu.head_maps().map(|(c, r)| (c.to_vec(), r.to_vec())).unwrap();
     let (calls, fail) = replay_state();
-    let backend: &'static mut Replay = Box::leak(Box::new(Replay { cls, reg, calls, fail, weights: None }));
+    let backend: &'static mut Replay =
+        Box::leak(Box::new(Replay { cls, reg, calls, fail, weights: None, built_for: None }));
     let mut det = detector(model, &caps);
     det.set_backbone(backend);
     det.push_sweep(0, 0, &Pose::IDENTITY, &Pose::IDENTITY, &frames[0]).unwrap();
@@ -167,8 +175,8 @@ fn a_plugged_in_backbone_replaces_the_cpu_one() {
     assert_eq!(calls.load(Ordering::Relaxed), 1, "the plugged-in backbone was not used");
 }
 
-/// A backbone holding another file's weights (same config, another seed) is refused before
-/// anything runs, and the detector answers as before; one with the detector's weights id
+/// A backbone holding another file's weights (same config, another seed), or built for
+/// another config, is refused before anything runs, and the detector answers as before; one with the detector's weights id
 /// runs. The id tells the seeds apart and is the same for two detectors of one file.
 #[test]
 fn a_backbone_with_another_files_weights_is_refused() {
@@ -187,14 +195,44 @@ fn a_backbone_with_another_files_weights_is_refused() {
     let (cls, reg) = det.head_maps().map(|(c, r)| (c.to_vec(), r.to_vec())).unwrap();
     let stats = *det.stats();
     let (calls, fail) = replay_state();
-    let wrong: &'static mut Replay =
-        Box::leak(Box::new(Replay { cls: cls.clone(), reg: reg.clone(), calls, fail, weights: Some(other) }));
+    let wrong: &'static mut Replay = Box::leak(Box::new(Replay {
+        cls: cls.clone(),
+        reg: reg.clone(),
+        calls,
+        fail,
+        weights: Some(other),
+        built_for: None,
+    }));
     det.set_backbone(wrong);
     let e = det.detect(0, &Pose::IDENTITY, &mut out).unwrap_err();
     assert!(matches!(e, kpbev_core::Error::UnsupportedModel { .. }), "{e:?}");
     assert_eq!((calls.load(Ordering::Relaxed), *det.stats()), (0, stats), "nothing ran");
-    let right: &'static mut Replay =
-        Box::leak(Box::new(Replay { cls, reg, calls, fail, weights: Some(det.weights_id()) }));
+    assert!(det.head_maps().is_some(), "the last frame's head maps stay");
+    // The file's weights, but built for another config (only a threshold differs): refused
+    // before the point stages too.
+    let mut other_cfg = *det.config();
+    other_cfg.score_threshold += 0.01;
+    let built_elsewhere: &'static mut Replay = Box::leak(Box::new(Replay {
+        cls: cls.clone(),
+        reg: reg.clone(),
+        calls,
+        fail,
+        weights: Some(det.weights_id()),
+        built_for: Some(other_cfg),
+    }));
+    det.set_backbone(built_elsewhere);
+    let e = det.detect(0, &Pose::IDENTITY, &mut out).unwrap_err();
+    assert!(matches!(e, kpbev_core::Error::UnsupportedModel { .. }), "{e:?}");
+    assert_eq!((calls.load(Ordering::Relaxed), *det.stats()), (0, stats), "nothing ran");
+    assert!(det.head_maps().is_some(), "the last frame's head maps stay");
+    let right: &'static mut Replay = Box::leak(Box::new(Replay {
+        cls,
+        reg,
+        calls,
+        fail,
+        weights: Some(det.weights_id()),
+        built_for: Some(*det.config()),
+    }));
     det.set_backbone(right);
     let m = det.detect(0, &Pose::IDENTITY, &mut out).unwrap();
     assert_eq!(bits(&out[..m]), want);

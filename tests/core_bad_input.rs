@@ -228,3 +228,42 @@ fn arena_too_small_and_bad_capacities() {
         assert!(matches!(arena_bytes(model, &bad), Err(Error::CapacityExceeded { .. })), "{bad:?}");
     }
 }
+
+/// The public helpers a caller may hand a config or arguments of their own: a hand-built
+/// config that `validate` refuses is a typed error from `Plan::new` (not a debug-build panic
+/// on a slot or a shift), out-of-range scales and slots give their documented values, and
+/// `pack` into short stores is `OutputTooSmall`.
+#[test]
+fn hand_built_configs_and_out_of_range_arguments() {
+    use kpbev_core::plan::{Plan, Slot};
+    let good = reduced_config(kpbev_core::Preset::KpbevMs);
+    let plan = Plan::new(&good).unwrap();
+    let bad_config =
+        |c: &kpbev_core::Config| matches!(Plan::new(c), Err(Error::InvalidModel { fault: ModelFault::BadConfig, .. }));
+    for stride in [0, 5, 31, 64, u32::MAX] {
+        assert!(bad_config(&kpbev_core::Config { head_stride_log2: stride, ..good }), "head stride 2^{stride}");
+    }
+    // An influence radius whose reciprocal is not finite (the kernels divide by it).
+    assert!(bad_config(&kpbev_core::Config { kpbev_rho_k: 1e-40, ..good }));
+    let pre = reduced_config(kpbev_core::Preset::KpPillarsBevMs);
+    let p = pre.preprocess.unwrap();
+    assert!(bad_config(&kpbev_core::Config { preprocess: Some(kpbev_core::Preprocess { rho_k: 1e-40, ..p }), ..pre }));
+    assert!(bad_config(&kpbev_core::Config { kpbev_rho_k: f32::MAX, ..good }), "infinite at the coarsest scale");
+    assert!(Plan::new(&pre).is_ok());
+
+    for scale in [64, 1 << 40, usize::MAX] {
+        assert_eq!((good.grid.width(scale), good.grid.height(scale)), (0, 0));
+        assert_eq!(good.grid.cell_at(scale), f32::INFINITY);
+    }
+    assert_eq!(good.grid.cell_at(1), 2.0 * good.grid.cell);
+    assert_eq!(plan.slot(Slot::Tower(2)).len, 0, "a slot the plan never makes is empty");
+    assert!(plan.macs() > 0);
+
+    let model = &reduced_models()[1].1;
+    let file = kpbev_core::ModelFile::parse(model).unwrap();
+    let sizes = file.weight_sizes().unwrap();
+    let (mut w, mut b) = (vec![0f32; sizes.weights], vec![0f32; sizes.biases]);
+    assert_eq!(file.pack::<f32>(&mut [], &mut b), Err(Error::OutputTooSmall { needed: sizes.weights, given: 0 }));
+    assert_eq!(file.pack::<f32>(&mut w, &mut b[..1]), Err(Error::OutputTooSmall { needed: sizes.biases, given: 1 }));
+    assert!(file.pack::<f32>(&mut w, &mut b).is_ok());
+}

@@ -33,4 +33,12 @@ pub trait Backbone: Send {
     fn weights_id(&self) -> Option<u64> {
         None
     }
+
+    /// The config this backbone was built for, for one that only runs that model: `detect`
+    /// refuses a detector of another config before any stage runs (`UnsupportedModel`,
+    /// nothing changed), where `forward` would find out only after the point stages. `None`
+    /// (the default): `forward` accepts any config it is given.
+    fn built_for(&self) -> Option<&Config> {
+        None
+    }
 }

@@ -271,7 +271,8 @@ impl<'a> Detector<'a> {
     /// reference pose) and writes the boxes, best first, to `out`; returns how many. `out`
     /// must hold `max_detections` boxes (else `OutputTooSmall`, nothing done). A pose that is
     /// NaN/∞ or non-unit is `InvalidInput`; a plugged-in backbone that holds another file's
-    /// weights ([`Backbone::weights_id`]) is `UnsupportedModel`, nothing done. A frame without
+    /// weights ([`Backbone::weights_id`]) or was built for another config
+    /// ([`Backbone::built_for`]) is `UnsupportedModel`, nothing done. A frame without
     /// points gives 0 boxes. The sweeps
     /// stay stored (call `reset` to forget them). An error past these checks (`Internal`, or
     /// a plugged-in backbone's own) keeps the sweeps, stats and times, and leaves no
@@ -283,9 +284,12 @@ impl<'a> Detector<'a> {
         if !ego_to_world.is_valid() {
             return Err(Error::InvalidInput { fault: InputFault::EgoPose });
         }
-        if let Some(id) = self.backbone.as_deref().and_then(|b| b.weights_id()) {
-            if id != self.weights_id {
+        if let Some(b) = self.backbone.as_deref() {
+            if b.weights_id().is_some_and(|id| id != self.weights_id) {
                 return Err(Error::unsupported("the backbone holds another model file's weights"));
+            }
+            if b.built_for().is_some_and(|c| *c != self.cfg) {
+                return Err(Error::unsupported("the backbone was built for another model"));
             }
         }
         match self.precision {

@@ -19,7 +19,7 @@ use kpbev_core::worst_case::{self, Layout};
 use kpbev_core::{Capacities, Detector, Pose};
 
 use crate::boundary::{
-    bytes, detections_mut, guard, guard_value, non_null, radar_points, radar_points_mut, read, write,
+    bytes, detections_mut, guard, guard_detector, guard_value, non_null, radar_points, radar_points_mut, read, write,
 };
 use crate::handle::{self, kpbev_detector, Handle};
 use crate::status::kpbev_status::{self, *};
@@ -83,9 +83,12 @@ pub extern "C" fn kpbev_arena_size(
 /// `kpbev_arena_size`) and writes its handle to `*out` (NULL on failure). The model bytes
 /// may be freed afterwards. The arena belongs to the caller: it must outlive the detector,
 /// not move, and not be touched while the detector is in use. Init zeroes the arena.
-/// Initialising an arena again ends the detector that was in it, whatever the outcome: on
-/// success the same pointer is the new detector; on failure the old handle gives
-/// `KPBEV_INVALID_INPUT`.
+/// The model must not lie inside the arena (`KPBEV_INVALID_INPUT`, nothing touched).
+/// Otherwise initialising an arena again ends the detector that was in it, whatever the
+/// outcome: on success the same pointer is the new detector; on failure the old handle gives
+/// `KPBEV_INVALID_INPUT`. Init writes nothing outside `arena .. arena + arena_len`: an
+/// `arena_len` too short to reach the handle's magic word (its first 8 bytes at the arena's
+/// first address aligned for a handle) leaves a detector there alive (`KPBEV_ARENA_TOO_SMALL`).
 #[no_mangle]
 pub extern "C" fn kpbev_init(
     model: *const u8,
@@ -176,7 +179,7 @@ pub extern "C" fn kpbev_push_sweep(
     points: *const kpbev_radar_point,
     n_points: usize,
 ) -> kpbev_status {
-    guard(|| {
+    guard_detector(det, || {
         let h = Handle::check(det)?;
         let sensor_to_ego: Pose = read(sensor_to_ego)?.into();
         let ego_to_world: Pose = read(ego_to_world)?.into();
@@ -201,7 +204,7 @@ pub extern "C" fn kpbev_detect(
     out_cap: usize,
     n_out: *mut usize,
 ) -> kpbev_status {
-    guard(|| {
+    guard_detector(det, || {
         non_null(n_out)?;
         write(n_out, 0);
         let h = Handle::check(det)?;
@@ -224,7 +227,7 @@ pub extern "C" fn kpbev_detect(
 /// `kpbev_detect` sees an empty frame.
 #[no_mangle]
 pub extern "C" fn kpbev_reset(det: *mut kpbev_detector) -> kpbev_status {
-    guard(|| {
+    guard_detector(det, || {
         Handle::check(det)?.det_mut().reset()?;
         Ok(())
     })
@@ -239,7 +242,7 @@ pub extern "C" fn kpbev_class_name(
     class_id: u32,
     out_name: *mut *const c_char,
 ) -> kpbev_status {
-    guard(|| {
+    guard_detector(det, || {
         non_null(out_name)?;
         write(out_name, ptr::null());
         let h = Handle::check(det)?;
@@ -258,7 +261,7 @@ pub extern "C" fn kpbev_class_name(
 /// the arena may be freed or reused. Calling it is optional on the CPU path.
 #[no_mangle]
 pub extern "C" fn kpbev_release(det: *mut kpbev_detector) -> kpbev_status {
-    guard(|| {
+    guard_detector(det, || {
         Handle::check(det)?.kill();
         Ok(())
     })
@@ -288,7 +291,7 @@ pub extern "C" fn kpbev_set_clock(
     now_ns: Option<unsafe extern "C" fn(ctx: *mut c_void) -> u64>,
     ctx: *mut c_void,
 ) -> kpbev_status {
-    guard(|| {
+    guard_detector(det, || {
         let h = Handle::check(det)?;
         let now_ns = now_ns.ok_or(KPBEV_NULL_ARGUMENT)?;
         h.clock().set(now_ns, ctx);
@@ -310,7 +313,7 @@ fn copy_out<T: Default>(
     out: *mut T,
     read: impl FnOnce(&Detector<'static>) -> T,
 ) -> kpbev_status {
-    guard(|| {
+    guard_detector(det, || {
         non_null(out)?;
         write(out, T::default());
         let d = Handle::check(det)?.det();
@@ -341,7 +344,7 @@ pub extern "C" fn kpbev_worst_case_sweep(
     n_out: *mut usize,
     timestamp_us: *mut u64,
 ) -> kpbev_status {
-    guard(|| {
+    guard_detector(det, || {
         non_null(n_out)?;
         non_null(timestamp_us)?;
         write(n_out, 0);

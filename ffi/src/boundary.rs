@@ -12,6 +12,7 @@ use std::panic::catch_unwind;
 
 use kpbev_core::{Detection, RadarPoint};
 
+use crate::handle::{kpbev_detector, Handle};
 use crate::status::kpbev_status::{self, *};
 use crate::types::{kpbev_detection, kpbev_radar_point};
 
@@ -24,6 +25,23 @@ pub fn guard<F: FnOnce() -> Result<(), kpbev_status>>(f: F) -> kpbev_status {
         Ok(Err(status)) => status,
         Err(_) => KPBEV_PANIC,
     }
+}
+
+/// [`guard`] for the exports that take the detector `det`: a panic also ends that detector's
+/// life (`Handle::kill`: later calls with it give `KPBEV_INVALID_INPUT`, its GPU backend is
+/// freed), so a detector left mid-update is never used again; re-initialise its arena. Public
+/// for the FFI tests only: `det` must be NULL or a handle pointer from `kpbev_init`, as for
+/// the exports.
+#[doc(hidden)]
+pub fn guard_detector<F: FnOnce() -> Result<(), kpbev_status>>(det: *const kpbev_detector, f: F) -> kpbev_status {
+    let status = guard(f);
+    if status == KPBEV_PANIC {
+        if let Ok(h) = Handle::check(det) {
+            // A second panic while ending it is left behind the boundary as well.
+            let _ = catch_unwind(AssertUnwindSafe(|| h.kill()));
+        }
+    }
+    status
 }
 
 /// Like [`guard`] for the two exports that return a value, not a status: `fallback` on a panic.

@@ -27,7 +27,8 @@ use crate::status::kpbev_status::{self, *};
 use crate::types::{copy_name, KPBEV_NAME_CAPACITY};
 
 /// Marks a live handle ("kpbev-c1" in ASCII). Written last by a successful `kpbev_init`,
-/// cleared first by every `kpbev_init` into the same arena and by `kpbev_release`.
+/// cleared by a `kpbev_init` into the same arena (before anything else it writes), by
+/// `kpbev_release` and by a call that panics.
 pub const MAGIC: u64 = u64::from_le_bytes(*b"kpbev-c1");
 
 /// The integrator's clock: `now_ns(ctx)` (spelled out in `kpbev_set_clock`'s signature, where
@@ -120,6 +121,9 @@ fn take_gpu(_: *const kpbev_detector) -> Option<*mut Gpu> {
 
 /// Offset of the magic word in a handle.
 const MAGIC_AT: usize = offset_of!(kpbev_detector, f) + offset_of!(Fields, magic);
+// docs/c-api.md: the magic word is a handle's first 8 bytes, and an arena from `malloc` (at
+// least 8-byte aligned) needs no padding, so an `arena_len` under 8 reaches no magic word.
+const _: () = assert!(MAGIC_AT == 0 && align_of::<kpbev_detector>() <= 8);
 
 /// Bytes at the front of an arena that the handle may need: its size plus the worst padding.
 pub const HANDLE_BYTES: usize = size_of::<kpbev_detector>() + align_of::<kpbev_detector>() - 1;
@@ -138,24 +142,34 @@ pub fn arena_size(core_bytes: usize) -> Result<usize, kpbev_status> {
 /// Builds a detector in the caller's arena `base .. base + len` (a non-NULL pointer from the
 /// C caller of `kpbev_init`) and returns its handle.
 ///
-/// First clears the magic word of any handle already at the arena's front (re-initialising
-/// an arena ends the detector that was in it), then validates the model and the size, zeroes
-/// the whole arena and writes the handle. Its unsafe blocks rely on the C contract of
-/// `kpbev_init`: `base .. base + len` is writable memory that the caller does not touch
-/// otherwise and that outlives the detector without moving.
+/// Refuses a model that lies inside the arena (`KPBEV_INVALID_INPUT`, nothing touched). Then
+/// clears the magic word of any handle already at the arena's front (re-initialising an arena
+/// ends the detector that was in it; an arena too short for the word is not touched), then
+/// validates the model and the size, zeroes the whole arena and writes the handle. Its unsafe
+/// blocks rely on the C contract of `kpbev_init`: `base .. base + len` is writable memory that
+/// the caller does not touch otherwise and that outlives the detector without moving.
 pub fn init(model: &[u8], caps: &Capacities, base: *mut u8, len: usize) -> Result<*mut kpbev_detector, kpbev_status> {
-    let pad = pad(base);
-    // A GPU handle that lived here ends now: free its backend (its detector, in this arena,
-    // is never used again: the magic is cleared below and the arena zeroed or left dead).
-    if let Some(old) = take_gpu(base.wrapping_add(pad).cast::<kpbev_detector>()) {
-        // SAFETY: registered by `attach_gpu` from `Box::into_raw`, removed from the registry
-        // just now, so freed exactly once.
-        drop(unsafe { Box::from_raw(old) });
+    // The model must not lie in the arena, which is cleared and zeroed below while the model
+    // is still read: refused before anything is touched.
+    let (m, a) = (model.as_ptr() as usize, base as usize);
+    if !model.is_empty() && m < a.saturating_add(len) && a < m.saturating_add(model.len()) {
+        return Err(KPBEV_INVALID_INPUT);
     }
+    let pad = pad(base);
+    // Init writes only inside `base .. base + len`: an arena too short to hold the magic word
+    // cannot hold a handle either, so nothing is touched there and a detector that lived at
+    // that address lives on (the size check below refuses the init).
     if pad.saturating_add(MAGIC_AT).saturating_add(size_of::<u64>()) <= len {
         // SAFETY: in bounds of the caller's arena (checked) and aligned (the handle's alignment
         // at `pad` is at least a u64's, and the field's offset keeps it).
         unsafe { base.add(pad + MAGIC_AT).cast::<u64>().write(0) };
+        // A GPU handle that lived here has ended (its magic is cleared, and the arena is zeroed
+        // below or left dead): free its backend.
+        if let Some(old) = take_gpu(base.wrapping_add(pad).cast::<kpbev_detector>()) {
+            // SAFETY: registered by `attach_gpu` from `Box::into_raw`, removed from the
+            // registry just now, so freed exactly once; its detector is never used again.
+            drop(unsafe { Box::from_raw(old) });
+        }
     }
     let core_bytes = kpbev_core::arena_bytes(model, caps)?;
     let head = pad + size_of::<kpbev_detector>();

@@ -25,7 +25,7 @@ mod status;
 mod types;
 
 pub use api::*;
-pub use boundary::guard;
+pub use boundary::{guard, guard_detector};
 pub use handle::{kpbev_detector, HANDLE_BYTES, MAGIC};
 pub use status::{kpbev_status, map_error};
 pub use types::*;

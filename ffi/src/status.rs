@@ -30,8 +30,9 @@ pub enum kpbev_status {
     /// `sweeps_per_sensor`). The call changed nothing.
     KPBEV_CAPACITY_EXCEEDED = 5,
     /// A pose is NaN, infinite or not a unit quaternion; or a handle is not a live detector
-    /// (never initialised, failed or released), a class id is out of range, or an array
-    /// pointer is misaligned. The call changed nothing.
+    /// (never initialised, failed, released or ended by a panic), a class id is out of range,
+    /// an array pointer is misaligned, or `kpbev_init`'s model lies inside its arena. The call
+    /// changed nothing.
     KPBEV_INVALID_INPUT = 6,
     /// `sensor_id >= max_sensors`. The sweep was rejected; nothing changed.
     KPBEV_UNKNOWN_SENSOR = 7,
@@ -44,7 +45,8 @@ pub enum kpbev_status {
     /// The requested backend (a GPU) is not available in this build or on this machine.
     KPBEV_BACKEND_UNAVAILABLE = 10,
     /// A Rust panic was caught at the API boundary (a bug: please report it). The detector
-    /// passed to the call, if any, must not be used again except to re-initialise its arena.
+    /// passed to the call, if any, is ended (later calls: `KPBEV_INVALID_INPUT`); re-initialise
+    /// its arena for a working one.
     KPBEV_PANIC = 11,
     /// An internal invariant of the library broke (a bug: please report it, with the text of
     /// the core's error if you have it). The call did not finish: at init nothing was created;

@@ -116,6 +116,30 @@ fn reinit_release_and_dead_handles() {
     assert_eq!(d.detect(0, &IDENTITY, 100).0, KPBEV_INVALID_INPUT);
     let mut name = ptr::null();
     assert_eq!(kpbev_class_name(d.det, 0, &mut name), KPBEV_INVALID_INPUT);
+    // An arena shorter than the magic word is not touched: the detector in it lives on.
+    assert_eq!(kpbev_init(model.as_ptr(), model.len(), &CAPS, arena, len, &mut out), KPBEV_OK);
+    assert_eq!(kpbev_init(model.as_ptr(), model.len(), &CAPS, arena, 4, &mut out), KPBEV_ARENA_TOO_SMALL);
+    assert!(out.is_null());
+    assert_eq!(d.detect(0, &IDENTITY, 100).0, KPBEV_OK);
+    // A model inside the arena (init zeroes the arena while it still reads the model): refused,
+    // nothing touched, at the front, in the middle and at the end.
+    assert!(model.len() < len);
+    for at in [0, (len - model.len()) / 2, len - model.len()] {
+        let inside = unsafe { arena.cast::<u8>().add(at) };
+        assert_eq!(kpbev_init(inside, model.len(), &CAPS, arena, len, &mut out), KPBEV_INVALID_INPUT, "at {at}");
+        assert_eq!(d.detect(0, &IDENTITY, 100).0, KPBEV_OK);
+    }
+    assert_eq!(kpbev_release(d.det), KPBEV_OK);
+    // A model right after the arena in one buffer does not overlap it; one byte more does.
+    let mut buf = vec![0u8; len + 1 + model.len()];
+    let base = buf.as_mut_ptr();
+    let m = unsafe { base.add(len + 1) };
+    unsafe { ptr::copy_nonoverlapping(model.as_ptr(), m, model.len()) };
+    let a = unsafe { base.add(1) }.cast::<c_void>();
+    assert_eq!(kpbev_init(m, model.len(), &CAPS, a, len + 1, &mut out), KPBEV_INVALID_INPUT);
+    assert_eq!(kpbev_init(m, model.len(), &CAPS, a, len, &mut out), KPBEV_OK);
+    assert_eq!(kpbev_release(out), KPBEV_OK);
+    drop(buf);
     // Zeroed memory and misaligned pointers are not detectors.
     let mut zeros = vec![0u64; 4096];
     let fake = zeros.as_mut_ptr().cast::<kpbev_detector>();
@@ -164,6 +188,13 @@ fn wgpu_init_runs_like_the_cpu_or_is_unavailable() {
     assert_eq!(bc.len(), bg.len());
     for (a, b) in bc.iter().zip(&bg) {
         assert!((a.x - b.x).abs() < 1e-3 && (a.y - b.y).abs() < 1e-3 && (a.score - b.score).abs() < 1e-4);
+    }
+    // An arena too short for even the magic word is not touched: the GPU handle there, and
+    // its backend, live on (init refuses the size).
+    for short in [1, 4] {
+        assert_eq!(kpbev_init(model.as_ptr(), model.len(), &CAPS, arena, short, &mut out), KPBEV_ARENA_TOO_SMALL);
+        let (s, again) = g.detect(0, &IDENTITY, 100);
+        assert_eq!((s, again.len()), (KPBEV_OK, bg.len()), "after a {short}-byte init");
     }
     // Re-initialising the arena frees the GPU backend of the old handle; release frees the new one's.
     let s = kpbev_init_wgpu(model.as_ptr(), model.len(), &CAPS, arena, len, &mut out);

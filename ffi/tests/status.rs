@@ -58,6 +58,29 @@ fn a_panic_is_caught_at_the_boundary() {
     assert_eq!(kpbev_ffi::guard(|| Ok(())), KPBEV_OK);
 }
 
+/// A panic in an export that was given a detector ends that detector: it is never used again
+/// half-updated (later calls: `KPBEV_INVALID_INPUT`), and re-initialising its arena gives a
+/// working one. Other detectors are unaffected.
+#[test]
+fn a_panic_ends_the_detector_of_its_call() {
+    let (_, model) = &models()[0];
+    let mut a = CDet::new(model, &CAPS);
+    let mut b = CDet::new(model, &CAPS);
+    assert_eq!(kpbev_ffi::guard_detector(a.det, || Err(KPBEV_OUT_OF_ORDER)), KPBEV_OUT_OF_ORDER);
+    assert_eq!(a.detect(0, &IDENTITY, 100).0, KPBEV_OK, "an error is not a panic");
+    assert_eq!(kpbev_ffi::guard_detector(a.det, || panic!("test panic behind the boundary")), KPBEV_PANIC);
+    assert_eq!(a.detect(0, &IDENTITY, 100).0, KPBEV_INVALID_INPUT);
+    assert_eq!(kpbev_reset(a.det), KPBEV_INVALID_INPUT);
+    assert_eq!(b.detect(0, &IDENTITY, 100).0, KPBEV_OK);
+    let len = a.arena.len();
+    let mut out = std::ptr::null_mut();
+    assert_eq!(kpbev_init(model.as_ptr(), model.len(), &CAPS, a.arena.as_mut_ptr().cast(), len, &mut out), KPBEV_OK);
+    assert_eq!(out, a.det);
+    assert_eq!(a.detect(0, &IDENTITY, 100).0, KPBEV_OK);
+    // A NULL or dead detector: the panic is still caught, nothing else happens.
+    assert_eq!(kpbev_ffi::guard_detector(std::ptr::null(), || panic!("test panic, no detector")), KPBEV_PANIC);
+}
+
 unsafe extern "C" fn zero_clock(_: *mut c_void) -> u64 {
     0
 }

@@ -438,6 +438,11 @@ impl Backbone for WgpuBackbone {
     fn weights_id(&self) -> Option<u64> {
         Some(self.weights_id)
     }
+
+    /// The config of the model file it was built from: the detector refuses another up front.
+    fn built_for(&self) -> Option<&Config> {
+        Some(&self.cfg)
+    }
 }
 
 /// A buffer mapped for reading; unmapped when dropped.

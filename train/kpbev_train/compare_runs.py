@@ -14,7 +14,9 @@ support no significance test).
 The best epoch is picked on the same val frames it is scored on, so its AP is the maximum of
 a noisy curve and reads high. Beside it each table gives the mean of the last `LAST` epochs'
 val AP, which picks nothing (the one-cycle schedule has annealed by then); runs whose curve was
-not recorded (`val.csv`) have no such value. Prints markdown (for `models/README.md`)."""
+not recorded (`val.csv`) have no such value. A last line says how noisy the curves are: the
+best epochs' range, and over the last `TAIL` epochs the largest epoch-to-epoch change of val
+mAP and the curves' spans. Prints markdown (for `models/README.md`, docs/training.md)."""
 
 from __future__ import annotations
 
@@ -30,23 +32,50 @@ from .record import LIVE, RECORDS, finished, run_dirs, val_curve
 RENDERERS = ("pointpillars", "kppillars", "kpbev", "kppillarsbev")
 #: How many final epochs the selection-free statistic averages.
 LAST = 5
+#: How many final epochs the noise statistic (`tail_noise`) looks at.
+TAIL = 20
+#: The final epochs `curves` counts best epochs in.
+LATE = 10
+
+
+def tail_rows(curve: list[dict], epochs: int, n: int) -> list[dict] | None:
+    """The rows of epochs `epochs - n` .. `epochs - 1` of a val curve (`record.val_curve`), in
+    order; None unless the curve holds each of them."""
+    rows = {int(r["epoch"]): r for r in curve}
+    tail = [rows.get(e) for e in range(epochs - n, epochs)]
+    if n < 1 or epochs < n or any(r is None for r in tail):
+        return None
+    return tail
 
 
 def last_epochs(curve: list[dict], epochs: int, n: int = LAST) -> dict | None:
-    """`{"ap4", "map"}`: the mean car AP 4 m and mAP of epochs `epochs - n` .. `epochs - 1` of a
-    val curve (`record.val_curve`); None unless the curve holds each of them."""
-    rows = {int(r["epoch"]): r for r in curve}
-    last = [rows.get(e) for e in range(epochs - n, epochs)]
-    if n < 1 or epochs < n or any(r is None for r in last):
+    """`{"ap4", "map"}`: the mean car AP 4 m and mAP of the curve's last `n` epochs
+    (`tail_rows`); None unless the curve holds each of them."""
+    last = tail_rows(curve, epochs, n)
+    if last is None:
         return None
     return {"ap4": statistics.fmean(r["ap4.0"] for r in last), "map": statistics.fmean(r["map"] for r in last)}
+
+
+def tail_noise(curve: list[dict], epochs: int, n: int = TAIL) -> dict | None:
+    """`{"step", "step_epoch", "span"}` of the val mAP over the curve's last `n` epochs: the
+    largest change from one epoch to the next (and the epoch it ends at) and max - min; None
+    unless the curve holds each of them. How far the best epoch's pick can read high."""
+    rows = tail_rows(curve, epochs, n) if n >= 2 else None
+    if rows is None:
+        return None
+    tail = [r["map"] for r in rows]
+    steps = [(abs(b - a), epochs - n + i + 1) for i, (a, b) in enumerate(zip(tail, tail[1:]))]
+    step, at = max(steps, key=lambda s: s[0])  # the first of equal steps
+    return {"step": step, "step_epoch": at, "span": max(tail) - min(tail)}
 
 
 def finished_runs(roots: list[Path], epochs: int) -> dict[str, dict[int, dict]]:
     """`{preset: {seed: best.json}}` of the finished runs of `epochs` epochs in the run folders
     and records under `roots`, the first root that holds a finished one of a seed winning (a
     live folder that is unfinished or of another schedule does not hide the seed's record);
-    each `best.json` with `"last"` added: `last_epochs` of the run's curve (None without one)."""
+    each `best.json` with `"last"` and `"noise"` added: `last_epochs` and `tail_noise` of the
+    run's curve (None without one)."""
     out: dict[str, dict[int, dict]] = {}
     for root in roots:
         for preset, seeds in run_dirs([root]).items():
@@ -60,7 +89,9 @@ def finished_runs(roots: list[Path], epochs: int) -> dict[str, dict[int, dict]]:
                     continue
                 if summary.get("epochs") != epochs or not finished(summary):
                     continue
-                out.setdefault(preset, {})[seed] = {**best, "last": last_epochs(val_curve(d), epochs)}
+                curve = val_curve(d)
+                out.setdefault(preset, {})[seed] = {**best, "last": last_epochs(curve, epochs),
+                                                    "noise": tail_noise(curve, epochs)}
     return {p: dict(sorted(out[p].items())) for p in PRESETS if p in out}
 
 
@@ -145,7 +176,37 @@ def highest(summary: dict[str, dict], key: str) -> str | None:
     return f"{best} ({fmt(summary[best][key])})"
 
 
-def report(summary: dict[str, dict], epochs: int) -> str:
+def curves(runs: dict[str, dict[int, dict]], epochs: int) -> dict:
+    """Over every finished run: how many, their best epochs' range and how many fall in the last
+    `LATE` epochs; over those with a curve: how many, the largest epoch-to-epoch val mAP change of
+    the last `TAIL` epochs (with its run and epoch) and the range of their spans."""
+    flat = [(f"{p}-s{s}", b) for p, seeds in runs.items() for s, b in seeds.items()]
+    best = [b["epoch"] for _, b in flat]
+    noisy = [(name, b["noise"]) for name, b in flat if b.get("noise")]
+    out: dict = {"runs": len(flat), "curves": len(noisy)}
+    if best:
+        out |= {"best_min": min(best), "best_max": max(best), "best_late": sum(e >= epochs - LATE for e in best)}
+    if noisy:
+        name, top = max(noisy, key=lambda x: x[1]["step"])
+        out |= {"step": top["step"], "step_run": name, "step_epoch": top["step_epoch"],
+                "span_min": min(n["span"] for _, n in noisy), "span_max": max(n["span"] for _, n in noisy)}
+    return out
+
+
+def curves_line(c: dict) -> str:
+    """One sentence of `curves`, for the docs' account of how noisy the best epoch is."""
+    if not c["runs"]:
+        return ""
+    line = (f"Best epochs of the {c['runs']} finished runs: {c['best_min']}–{c['best_max']}, "
+            f"{c['best_late']} in the last {LATE}.")
+    if c["curves"]:
+        line += (f" Over the last {TAIL} epochs of the {c['curves']} recorded curves the val mAP moves by up to"
+                 f" {c['step']:.3f} from one epoch to the next ({c['step_run']}, epoch {c['step_epoch']})"
+                 f" and spans {c['span_min']:.3f}–{c['span_max']:.3f}.")
+    return line
+
+
+def report(summary: dict[str, dict], epochs: int, noise: str = "") -> str:
     """The markdown tables: per preset, then the comparisons and the best preset, each for the
     best epoch and for the mean of the last `LAST` epochs."""
     lines = [
@@ -169,6 +230,8 @@ def report(summary: dict[str, dict], epochs: int) -> str:
         lines += ["", f"Highest mean mAP of the finished presets: {highest(summary, 'map')} (best epochs)"
                   + (f", {last} (last {LAST} epochs)" if last else "")
                   + (f"; not finished: {', '.join(missing)}" if missing else "") + "."]
+    if noise:
+        lines += ["", noise]
     return "\n".join(lines)
 
 
@@ -179,12 +242,15 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--epochs", type=int, default=60, help="the schedule compared (finished runs of it only)")
     ap.add_argument("--json", type=Path, help="also write the per-preset stats and comparisons as JSON")
     args = ap.parse_args(argv)
-    summary = summarise(finished_runs(args.runs, args.epochs))
-    print(report(summary, args.epochs))
+    runs = finished_runs(args.runs, args.epochs)
+    summary = summarise(runs)
+    noise = curves(runs, args.epochs)
+    print(report(summary, args.epochs, curves_line(noise)))
     if args.json:
         args.json.write_text(json.dumps({"epochs": args.epochs, "last": LAST, "presets": summary,
                                          "comparisons": dict(comparisons(summary, "map")),
-                                         "comparisons_last": dict(comparisons(summary, "last_map"))}, indent=1))
+                                         "comparisons_last": dict(comparisons(summary, "last_map")),
+                                         "curves": noise}, indent=1))
 
 
 if __name__ == "__main__":

@@ -90,3 +90,26 @@ def test_the_last_epochs_mean_picks_no_epoch(tmp_path, capsys):
            "| 0, 1 | 0.4700 ± 0.0424 [0.4400–0.5000] | 0.2600 ± 0.0566 [0.2200–0.3000] |" in out
     assert "| pointpillars: multi- vs single-scale | +0.0000 | overlap | 1 / 2 | +0.0300 | one seed each | 1 / 1 |" in out
     assert "kpbev-ss (0.4333 ± 0.1528 [0.3000–0.6000]) (best epochs), kpbev-ss (0.2600 ± 0.0566 [0.2200–0.3000]) (last 5 epochs)" in out
+
+
+def test_the_curves_line_gives_the_tail_noise_and_the_best_epochs(tmp_path, capsys):
+    # Seed 0: flat at 0.30 but for a drop to 0.20 at epoch 50 (a step of 0.10 into and out of
+    # it; the epoch before the tail, 39, holds the only larger step, which is not counted).
+    curve0 = {e: (0.4, 0.30) for e in range(60)} | {39: (0.4, 0.90), 50: (0.4, 0.20)}
+    run(tmp_path, "kpbev-ss-s0", 60, 60, 0.5, 0.90, curve0)
+    # Seed 1: a ramp of 0.001 an epoch (span 0.019 over the last 20).
+    run(tmp_path, "kpbev-ss-s1", 60, 60, 0.5, 0.31, {e: (0.4, 0.25 + 0.001 * e) for e in range(60)})
+    run(tmp_path, "kpbev-ms-s0", 60, 60, 0.5, 0.30)  # no curve: counts for the best epochs only
+    runs = finished_runs([tmp_path], 60)
+    n = runs["kpbev-ss"][0]["noise"]
+    assert math.isclose(n["step"], 0.10) and n["step_epoch"] == 50 and math.isclose(n["span"], 0.10)
+    assert math.isclose(runs["kpbev-ss"][1]["noise"]["span"], 0.019)
+    assert runs["kpbev-ms"][0]["noise"] is None
+
+    main(["--runs", str(tmp_path), "--epochs", "60", "--json", str(tmp_path / "c.json")])
+    out = capsys.readouterr().out
+    # `run` writes best.json's epoch as the last one (59).
+    assert ("Best epochs of the 3 finished runs: 59–59, 3 in the last 10. Over the last 20 epochs of"
+            " the 2 recorded curves the val mAP moves by up to 0.100 from one epoch to the next"
+            " (kpbev-ss-s0, epoch 50) and spans 0.019–0.100.") in out
+    assert json.loads((tmp_path / "c.json").read_text())["curves"]["curves"] == 2

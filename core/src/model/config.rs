@@ -61,18 +61,28 @@ pub struct Grid {
 }
 
 impl Grid {
-    /// Columns (x) at scale `i` (cell `2^i·s0`).
+    /// Columns (x) at scale `i` (cell `2^i·s0`); 0 for a scale past the word size.
     pub fn width(&self, scale: usize) -> usize {
-        cells(self.x_max - self.x_min, self.cell) >> scale
+        shr(cells(self.x_max - self.x_min, self.cell), scale)
     }
-    /// Rows (y) at scale `i`.
+    /// Rows (y) at scale `i`; 0 for a scale past the word size.
     pub fn height(&self, scale: usize) -> usize {
-        cells(self.y_max - self.y_min, self.cell) >> scale
+        shr(cells(self.y_max - self.y_min, self.cell), scale)
     }
     /// Cell size at scale `i` in metres.
     pub fn cell_at(&self, scale: usize) -> f32 {
-        self.cell * (1u32 << scale) as f32
+        self.cell * pow2(scale)
     }
+}
+
+/// `n >> scale`, 0 where the shift is as wide as the word or wider (no overflow panic).
+fn shr(n: usize, scale: usize) -> usize {
+    u32::try_from(scale).ok().and_then(|s| n.checked_shr(s)).unwrap_or(0)
+}
+
+/// `2^scale` as an f32 (∞ from scale 32 on, where no grid has cells left).
+fn pow2(scale: usize) -> f32 {
+    u32::try_from(scale).ok().and_then(|s| 1u32.checked_shl(s)).map_or(f32::INFINITY, |v| v as f32)
 }
 
 fn cells(extent: f32, cell: f32) -> usize {
@@ -385,7 +395,7 @@ impl Config {
         let w = self.stage_widths.get(s).copied().unwrap_or(0) as usize;
         match self.block {
             Block::Basic => w,
-            Block::Bottleneck => 4 * w,
+            Block::Bottleneck => w.saturating_mul(4),
         }
     }
 
@@ -408,7 +418,7 @@ impl Config {
 
     /// The KPBEV radius ρ_i and influence ρ_k,i at scale `i` (adaptive radius, SPEC 5).
     pub fn kpbev_radius(&self, scale: usize) -> (f32, f32) {
-        let f = (1u32 << scale) as f32;
+        let f = pow2(scale);
         (self.kpbev_rho * f, self.kpbev_rho_k * f)
     }
 
@@ -444,11 +454,14 @@ impl Config {
             return bad("max_neighbors");
         }
         let pos = |v: f32| v.is_finite() && v > 0.0;
-        if self.renderer == Renderer::Kpbev && !(pos(self.kpbev_rho) && pos(self.kpbev_rho_k)) {
+        // A KPConv influence radius: its reciprocal (the kernels' `1 / ρ_k`) finite too, and
+        // finite at the coarsest scale (the adaptive radius doubles a scale).
+        let influence = |v: f32| pos(v) && pos(1.0 / v) && pos(v * pow2(MAX_SCALES - 1));
+        if self.renderer == Renderer::Kpbev && !(pos(self.kpbev_rho) && influence(self.kpbev_rho_k)) {
             return bad("kpbev_rho");
         }
         if let Some(p) = self.preprocess {
-            if p.layers == 0 || p.layers > 8 || !ch_ok(p.channels) || !pos(p.rho) || !pos(p.rho_k) {
+            if p.layers == 0 || p.layers > 8 || !ch_ok(p.channels) || !pos(p.rho) || !influence(p.rho_k) {
                 return bad("preprocess");
             }
         }

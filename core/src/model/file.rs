@@ -33,7 +33,7 @@ impl<'m> ModelFile<'m> {
         let doc = st.metadata("kpbev.config").ok_or(Error::model(ModelFault::BadConfig, "kpbev.config"))?;
         let root = doc.root().ok_or(Error::model(ModelFault::BadConfig, "kpbev.config"))?;
         let cfg = Config::from_json(&root)?;
-        cfg.validate()?;
+        // `Plan::new` validates the config first.
         let dtype = check(&cfg, &Plan::new(&cfg)?, &st)?;
         Ok(ModelFile { st, cfg, dtype })
     }
@@ -54,11 +54,19 @@ impl<'m> ModelFile<'m> {
     }
 
     /// Folds BatchNorm and packs every layer, in execution order, into `w` (weights, type `T`)
-    /// and `b` (biases and kernel points), each at least [`ModelFile::weight_sizes`] long.
+    /// and `b` (biases and kernel points), each at least [`ModelFile::weight_sizes`] long
+    /// (else `OutputTooSmall`, nothing written).
     /// Returns the weights id ([`crate::Detector::weights_id`]: the same for this file in the
     /// detector and in a backend packing its own copy).
     pub fn pack<T: Elem>(&self, w: &mut [T], b: &mut [f32]) -> Result<u64, Error> {
-        pack(&self.cfg, &Plan::new(&self.cfg)?, &self.st, w, b)
+        let plan = Plan::new(&self.cfg)?;
+        let sizes = weight_sizes(&plan)?;
+        for (needed, given) in [(sizes.weights, w.len()), (sizes.biases, b.len())] {
+            if given < needed {
+                return Err(Error::OutputTooSmall { needed, given });
+            }
+        }
+        pack(&self.cfg, &plan, &self.st, w, b)
     }
 }
 

@@ -21,6 +21,9 @@ use crate::model::config::{Block, Config, Renderer, RAW_FEATURES, REG_OUTPUTS, S
 pub const MAX_LAYERS: usize = 160;
 /// Most CNN operations a plan holds (the largest preset has 112; same reasoning as [`MAX_LAYERS`]).
 pub const MAX_OPS: usize = 160;
+/// Most tensors one layer has in a model file: a KPConv layer's kernel points, weight and four
+/// BatchNorm tensors (`weights::for_each_tensor`, whose test checks it).
+pub const TENSORS_PER_LAYER: usize = 6;
 
 /// What a layer is.
 // The fields are named in each variant's doc.
@@ -249,7 +252,7 @@ impl Slot {
 
     /// Index into [`Slot::ALL`]; `SLOTS` (out of range) for a slot the plan never makes.
     pub fn index(self) -> usize {
-        let i = match self {
+        match self {
             Slot::Cls => 0,
             Slot::Reg => 1,
             Slot::Tower(i) if i < 2 => 2 + i as usize,
@@ -261,9 +264,7 @@ impl Slot {
             Slot::Level(j) if (j as usize) < STAGES => 14 + j as usize,
             Slot::Up => 18,
             _ => SLOTS,
-        };
-        debug_assert!(i < SLOTS, "slot {self:?} is not in Slot::ALL");
-        i
+        }
     }
 }
 
@@ -330,10 +331,12 @@ pub enum Op {
 }
 
 impl Op {
-    /// Multiply-adds of a conv (0 for the others).
+    /// Multiply-adds of a conv (0 for the others; saturating).
     pub fn macs(&self) -> u64 {
         match self {
-            Op::Conv(c) => (c.out_cells as u64) * (c.c_out as u64) * (c.c_in as u64) * (c.k * c.k) as u64,
+            Op::Conv(c) => {
+                [c.c_out, c.c_in, c.k, c.k].iter().fold(c.out_cells as u64, |m, &f| m.saturating_mul(f as u64))
+            }
             _ => 0,
         }
     }
@@ -422,10 +425,12 @@ fn mul(a: usize, b: usize) -> Result<usize, Error> {
 }
 
 impl Plan {
-    /// Builds the plan of a validated `cfg`. `UnsupportedModel` when it needs more than
-    /// [`MAX_LAYERS`] layers or [`MAX_OPS`] ops; `CapacityExceeded { ArenaSize }` when a size
-    /// overflows `usize`.
+    /// Builds the plan of `cfg`. `InvalidModel { BadConfig }` when `cfg` fails
+    /// [`Config::validate`] (a hand-built config reaches here unchecked); `UnsupportedModel`
+    /// when it needs more than [`MAX_LAYERS`] layers or [`MAX_OPS`] ops;
+    /// `CapacityExceeded { ArenaSize }` when a size overflows `usize`.
     pub fn new(cfg: &Config) -> Result<Plan, Error> {
+        cfg.validate()?;
         let mut p = Plan {
             layers: [NO_LAYER; MAX_LAYERS],
             n_layers: 0,
@@ -495,9 +500,9 @@ impl Plan {
         self.biases
     }
 
-    /// Multiply-adds of one forward pass of the CNN, every cell computed.
+    /// Multiply-adds of one forward pass of the CNN, every cell computed (saturating).
     pub fn macs(&self) -> u64 {
-        self.ops().iter().map(Op::macs).sum()
+        self.ops().iter().fold(0u64, |m, op| m.saturating_add(op.macs()))
     }
 
     fn layer(&mut self, part: Part, kind: LayerKind, c_in: usize, c_out: usize) -> Result<usize, Error> {
@@ -528,6 +533,8 @@ impl Plan {
     fn need(&mut self, slot: Slot, at: usize, channels: usize, cells: usize) -> Result<(), Error> {
         let end = add(at, channels)?;
         let len = mul(end, cells)?;
+        // Every slot a validated config makes is in `Slot::ALL`.
+        debug_assert!(slot.index() < SLOTS, "slot {slot:?} is not in Slot::ALL");
         let s = self.slots.get_mut(slot.index()).ok_or_else(|| too_big("network: slot out of range"))?;
         s.len = s.len.max(len);
         s.cells = s.cells.max(cells);

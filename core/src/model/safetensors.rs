@@ -7,11 +7,14 @@ use core::cmp::Ordering;
 
 use crate::error::{prefix, prefix_mut, Error, ModelFault, Name, MAX_NAME_BYTES};
 use crate::model::json::{JsonDoc, JsonKind, JsonValue};
+use crate::model::plan::{MAX_LAYERS, TENSORS_PER_LAYER};
 
 /// Longest header accepted, in bytes.
 pub const MAX_HEADER_BYTES: u64 = 16 << 20;
-/// Most tensors a file may hold.
-pub const MAX_TENSORS: usize = 65536;
+/// Most tensors a file may hold: as many as the largest plan needs. A bound on the header
+/// passes of the no-alloc duplicate and overlap checks (one per [`KEY_CHUNK`] / [`CHUNK`]
+/// tensors), so that a hostile header costs at most a dozen passes at init.
+pub const MAX_TENSORS: usize = MAX_LAYERS * TENSORS_PER_LAYER;
 /// Most `__metadata__` entries.
 pub const MAX_METADATA: usize = 1024;
 /// Most dimensions of a tensor.

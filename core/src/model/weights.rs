@@ -394,6 +394,41 @@ mod tests {
         (cfg, plan)
     }
 
+    /// `TENSORS_PER_LAYER` is the most any layer of any preset has, and some layer has it; so
+    /// `MAX_TENSORS` is a bound every valid file keeps.
+    #[test]
+    fn tensors_per_layer_bounds_every_preset() {
+        use crate::model::plan::TENSORS_PER_LAYER;
+        use crate::model::safetensors::MAX_TENSORS;
+        use std::string::{String, ToString};
+        use std::vec::Vec;
+        let mut most = 0;
+        for p in Preset::ALL {
+            for size in [Size::Compact, Size::Paper] {
+                let plan = Plan::new(&Config::preset(p, GridKind::Nuscenes, size)).unwrap();
+                // `for_each_tensor` visits the layers in order: each name starts with its
+                // layer's prefix and a dot.
+                let prefixes: Vec<String> =
+                    plan.layers().iter().map(|l| l.prefix().as_str().to_string() + ".").collect();
+                let mut per_layer = vec![0usize; prefixes.len()];
+                let (mut at, mut all) = (0, 0);
+                for_each_tensor(&plan, &mut |name, _| {
+                    while !name.as_str().starts_with(&prefixes[at]) {
+                        at += 1;
+                    }
+                    per_layer[at] += 1;
+                    all += 1;
+                    Ok(())
+                })
+                .unwrap();
+                assert!(per_layer.iter().all(|&n| n > 0), "{p:?} {size:?}: a layer without tensors");
+                most = most.max(per_layer.iter().copied().max().unwrap_or(0));
+                assert!(all <= MAX_TENSORS, "{p:?} {size:?}: {all}");
+            }
+        }
+        assert_eq!(most, TENSORS_PER_LAYER);
+    }
+
     #[test]
     fn the_cursor_hands_out_the_layers_a_stage_asks_for() {
         let (cfg, plan) = kpbev_ss();
