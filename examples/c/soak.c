@@ -280,7 +280,10 @@ int main(int argc, char **argv) {
     printf("soak: CPU time of the slowest of the %u inputs (median of its %u or more repetitions) %.3f ms (input %u); "
            "%u single frames beyond the bound + %.1f ms\n",
            PERIOD, frames_n / PERIOD, input_median / 1e6, slowest, beyond, ALLOWANCE_NS / 1e6);
-    if (input_median == 0 || input_median > bound + ALLOWANCE_NS) {
+    if (input_median == 0) {
+        fprintf(stderr, "no memory for the per-input medians\n");
+        bad = 1;
+    } else if (input_median > bound + ALLOWANCE_NS) {
         fprintf(stderr, "input %u took a median %.3f ms of CPU time: beyond the worst-case bound %.3f ms + %.1f ms\n",
                 slowest, input_median / 1e6, bound / 1e6, ALLOWANCE_NS / 1e6);
         bad = 1;
